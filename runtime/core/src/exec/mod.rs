@@ -1,0 +1,257 @@
+//! Executors: what ticks the actors of a checked topology.
+//!
+//! - [`sim`]: the deterministic executor — one thread, discrete events on simulated time.
+//! - [`wall`]: the wall-clock executor — a thread per `realtime`/`thread` actor, tokio for
+//!   `async` actors.
+//!
+//! Both build the actors the same way ([`build_actors`]): every actor gets its ports from the
+//! in-process transport, a [`Context`] with its own seeded generator, and, if it is
+//! event-driven, a wake handle on its `on:` inputs. Both survive a failing actor: a tick that
+//! returns an error is logged and counted; a tick that panics disables that actor only.
+
+pub mod sim;
+pub mod wall;
+
+use std::collections::HashMap;
+use std::fmt;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::Arc;
+use std::time::Duration;
+
+use crate::actor::{ActorError, Context, DynActor, RunControl};
+use crate::clock::Clock;
+use crate::port::{BuildError, Deferral, InputWiring, Ports};
+use crate::registry::Registry;
+use crate::topology::{ActorSpec, ExecClass, Topology, Trigger};
+use crate::transport::inproc::InProcess;
+use crate::transport::{TopicKey, Wake};
+
+/// Why a run could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// An actor could not be built.
+    #[error("building actor `{actor}`: {source}")]
+    Build {
+        /// The actor.
+        actor: String,
+        /// Why.
+        source: BuildError,
+    },
+    /// An actor's start hook failed.
+    #[error("starting actor `{actor}`: {source}")]
+    Start {
+        /// The actor.
+        actor: String,
+        /// Why.
+        source: ActorError,
+    },
+    /// A topology references a kind this registry lacks (a different registry than checked it).
+    #[error("actor `{actor}`: kind `{kind}` is not registered")]
+    UnknownKind {
+        /// The actor.
+        actor: String,
+        /// The kind.
+        kind: String,
+    },
+    /// The OS refused a thread or runtime.
+    #[error("starting the executor: {0}")]
+    Os(#[from] std::io::Error),
+}
+
+/// Why a run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StopReason {
+    /// Its duration elapsed.
+    Duration,
+    /// An actor asked it to stop.
+    Requested,
+    /// Ctrl-C or the caller's stop flag.
+    Interrupted,
+    /// Nothing was left to happen (deterministic mode without periodic actors).
+    Idle,
+}
+
+/// What one actor did during a run.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ActorStats {
+    /// The actor.
+    pub name: String,
+    /// Its class.
+    pub class: String,
+    /// Ticks completed.
+    pub ticks: u64,
+    /// Ticks that returned an error.
+    pub errors: u64,
+    /// Periods skipped because a tick (or the machine) ran late, or a busy async actor.
+    pub overruns: u64,
+    /// Whether a panic disabled it.
+    pub panicked: bool,
+    /// Longest tick (wall clock only; zero in deterministic mode).
+    pub max_tick: Duration,
+}
+
+/// The outcome of a run.
+#[derive(Clone, Debug)]
+pub struct RunReport {
+    /// Time covered (simulated or wall).
+    pub elapsed: Duration,
+    /// Why it ended.
+    pub stop: StopReason,
+    /// Per-actor statistics, in topology order.
+    pub actors: Vec<ActorStats>,
+    /// Trace digest (deterministic mode only).
+    pub digest: Option<String>,
+    /// Messages published (deterministic mode only).
+    pub messages: u64,
+}
+
+impl fmt::Display for RunReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "run ended after {:.3} s ({:?})", self.elapsed.as_secs_f64(), self.stop)?;
+        writeln!(f, "{:<20} {:<9} {:>10} {:>7} {:>9} {:>12}", "actor", "class", "ticks", "errors", "overruns", "max tick µs")?;
+        for a in &self.actors {
+            writeln!(
+                f,
+                "{:<20} {:<9} {:>10} {:>7} {:>9} {:>12.1}{}",
+                a.name,
+                a.class,
+                a.ticks,
+                a.errors,
+                a.overruns,
+                a.max_tick.as_secs_f64() * 1e6,
+                if a.panicked { "  (panicked, disabled)" } else { "" }
+            )?;
+        }
+        if let Some(d) = &self.digest {
+            writeln!(f, "messages published: {}", self.messages)?;
+            write!(f, "trace digest: {d}")?;
+        }
+        Ok(())
+    }
+}
+
+/// One built actor and everything needed to drive it.
+pub(crate) struct Instance {
+    pub spec: ActorSpec,
+    pub actor: Box<dyn DynActor>,
+    pub ctx: Context,
+    pub deferral: Option<Arc<Deferral>>,
+    pub stats: ActorStats,
+    /// The episode this actor was last reset for.
+    pub episode: u64,
+}
+
+impl Instance {
+    /// Runs one tick, counting errors and containing panics. Returns false if the actor is
+    /// (now) disabled.
+    pub fn tick(&mut self) -> bool {
+        if self.stats.panicked {
+            return false;
+        }
+        let episode = self.ctx.episode();
+        if episode != self.episode {
+            self.episode = episode;
+            self.reset();
+        }
+        let (actor, ctx) = (&mut self.actor, &mut self.ctx);
+        match catch_unwind(AssertUnwindSafe(|| actor.tick(ctx))) {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => {
+                self.stats.errors += 1;
+                if self.stats.errors <= 5 {
+                    tracing::warn!(actor = %self.spec.name, "tick failed: {e}");
+                } else if self.stats.errors == 6 {
+                    tracing::warn!(actor = %self.spec.name, "tick failed again; further errors are only counted");
+                }
+            }
+            Err(_) => {
+                tracing::error!(actor = %self.spec.name, "tick panicked; the actor is disabled for the rest of the run");
+                self.stats.panicked = true;
+                return false;
+            }
+        }
+        self.stats.ticks += 1;
+        self.ctx.count_tick();
+        true
+    }
+
+    fn reset(&mut self) {
+        let (actor, ctx) = (&mut self.actor, &mut self.ctx);
+        if catch_unwind(AssertUnwindSafe(|| actor.reset(ctx))).is_err() {
+            tracing::error!(actor = %self.spec.name, "reset panicked; the actor is disabled");
+            self.stats.panicked = true;
+        }
+    }
+
+    pub fn stop(&mut self) {
+        let (actor, ctx) = (&mut self.actor, &mut self.ctx);
+        if catch_unwind(AssertUnwindSafe(|| actor.stop(ctx))).is_err() {
+            tracing::error!(actor = %self.spec.name, "stop hook panicked");
+        }
+    }
+}
+
+/// Builds every actor of `topology` on `transport`, in file order, and runs their start hooks.
+pub(crate) fn build_actors(
+    topology: &Topology,
+    registry: &Registry,
+    transport: &InProcess,
+    clock: &Clock,
+    control: &Arc<RunControl>,
+    mut wake_for: impl FnMut(usize, &ActorSpec) -> Option<Arc<dyn Wake>>,
+    defer_async: bool,
+) -> Result<Vec<Instance>, RunError> {
+    let mut instances = Vec::with_capacity(topology.actors.len());
+    for (index, spec) in topology.actors.iter().enumerate() {
+        let kind = registry
+            .get(&spec.kind)
+            .ok_or_else(|| RunError::UnknownKind { actor: spec.name.clone(), kind: spec.kind.clone() })?;
+        let triggers: &[String] = match &spec.trigger {
+            Trigger::On(ports) => ports,
+            Trigger::Rate { .. } => &[],
+        };
+        let mut inputs: HashMap<String, InputWiring> = HashMap::new();
+        for link in topology.links.iter().filter(|l| l.to_actor == spec.name) {
+            inputs.insert(
+                link.to_port.clone(),
+                InputWiring {
+                    source: Some(TopicKey::new(&topology.name, &link.from_actor, &link.from_port)),
+                    triggers: triggers.contains(&link.to_port),
+                },
+            );
+        }
+        let deferral = (defer_async && spec.class == ExecClass::Async).then(|| Arc::new(Deferral::default()));
+        let wake = wake_for(index, spec);
+        let mut ports = Ports::new(
+            &topology.name,
+            &spec.name,
+            kind.ports,
+            inputs,
+            transport.clone(),
+            clock.clone(),
+            wake,
+            deferral.clone(),
+        );
+        let actor = kind
+            .build(&spec.params, &mut ports)
+            .map_err(|source| RunError::Build { actor: spec.name.clone(), source })?;
+        let period = match spec.trigger {
+            Trigger::Rate { period, .. } => Some(period),
+            Trigger::On(_) => None,
+        };
+        instances.push(Instance {
+            ctx: Context::new(&spec.name, topology.seed, clock.clone(), period, Arc::clone(control)),
+            actor,
+            deferral,
+            stats: ActorStats { name: spec.name.clone(), class: spec.class.to_string(), ..Default::default() },
+            episode: control.episode(),
+            spec: spec.clone(),
+        });
+    }
+    for inst in &mut instances {
+        inst.actor
+            .start(&mut inst.ctx)
+            .map_err(|source| RunError::Start { actor: inst.spec.name.clone(), source })?;
+    }
+    Ok(instances)
+}
