@@ -1,0 +1,18 @@
+//! The actor kinds a topology can name, one folder per system.
+//!
+//! Map of the crate:
+//! - [`demo`]: a mass–spring–damper plant under PID control; the generic system the runtime's
+//!   own tests and benches use, independent of any paper.
+//!
+//! [`registry`] returns every kind, as `runtime kinds` lists them.
+
+pub mod demo;
+
+use runtime_core::Registry;
+
+/// Every actor kind of this crate.
+pub fn registry() -> Registry {
+    let mut r = Registry::new();
+    demo::register(&mut r);
+    r
+}

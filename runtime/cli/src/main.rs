@@ -1,1 +1,185 @@
-fn main(){}
+//! `runtime`: check, run, list and draw topologies.
+//!
+//! Errors from the library arrive as typed errors and are printed here, at the edge, with
+//! `anyhow`; a topology's diagnostics are printed one per line as `file:line:col: message`.
+
+mod kinds;
+mod summary;
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::Context as _;
+use clap::{Parser, Subcommand, ValueEnum};
+use runtime_core::exec::{self, RunReport};
+use runtime_core::topology::{self, ClockMode, Topology, TopologyError};
+
+/// Default simulated duration when neither the command line nor the topology gives one.
+const DEFAULT_SIM_SECONDS: f64 = 60.0;
+
+/// Run robot control systems as graphs of actors.
+#[derive(Parser)]
+#[command(name = "runtime", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Validate a topology and show its actors, classes, rates and links.
+    Check {
+        /// The topology file.
+        file: PathBuf,
+    },
+    /// Start a topology.
+    Up {
+        /// The topology file.
+        file: PathBuf,
+        /// Stop after this many seconds (simulated seconds with --sim).
+        #[arg(long, value_parser = positive_seconds)]
+        duration: Option<f64>,
+        /// Run deterministically on simulated time, in one process.
+        #[arg(long)]
+        sim: bool,
+        /// Override the topology's seed.
+        #[arg(long)]
+        seed: Option<u64>,
+    },
+    /// List the actor kinds, with their ports and parameters.
+    Kinds {
+        /// Show only this kind.
+        name: Option<String>,
+    },
+    /// Draw a topology as a graph.
+    Graph {
+        /// The topology file.
+        file: PathBuf,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = GraphFormat::Dot)]
+        format: GraphFormat,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum GraphFormat {
+    /// Graphviz DOT (`dot -Tsvg`).
+    Dot,
+    /// Mermaid flowchart (GitHub renders it).
+    Mermaid,
+}
+
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("`{s}` is not a number of seconds"))?;
+    if v.is_finite() && v > 0.0 && v < 1e9 {
+        Ok(v)
+    } else {
+        Err(format!("duration must be a finite number of seconds > 0, found {s}"))
+    }
+}
+
+fn main() -> ExitCode {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
+    match run(Cli::parse()) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn load(file: &Path) -> Result<Option<Topology>, anyhow::Error> {
+    let registry = actors::registry();
+    match topology::load(file, &registry) {
+        Ok(t) => Ok(Some(t)),
+        Err(TopologyError::Invalid(diags)) => {
+            for d in &diags {
+                eprintln!("error: {d}");
+            }
+            eprintln!("{}: {} error(s); nothing was started", file.display(), diags.len());
+            Ok(None)
+        }
+        Err(e) => Err(e.into()),
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Check { file } => {
+            let Some(t) = load(&file)? else { return Ok(ExitCode::FAILURE) };
+            print!("{}", summary::render(&t));
+            println!("ok: {} is valid", file.display());
+        }
+        Command::Up { file, duration, sim, seed } => {
+            let Some(mut t) = load(&file)? else { return Ok(ExitCode::FAILURE) };
+            if let Some(seed) = seed {
+                t.seed = seed;
+            }
+            let report = up(&t, duration, sim)?;
+            println!("{report}");
+        }
+        Command::Kinds { name } => {
+            let registry = actors::registry();
+            if let Some(name) = &name
+                && registry.get(name).is_none()
+            {
+                let hint = registry.nearest(name).map(|n| format!("; did you mean `{n}`?")).unwrap_or_default();
+                anyhow::bail!("unknown actor kind `{name}`{hint}");
+            }
+            print!("{}", kinds::render(&registry, name.as_deref()));
+        }
+        Command::Graph { file, format } => {
+            let Some(t) = load(&file)? else { return Ok(ExitCode::FAILURE) };
+            match format {
+                GraphFormat::Dot => print!("{}", runtime_core::graph::dot(&t)),
+                GraphFormat::Mermaid => print!("{}", runtime_core::graph::mermaid(&t)),
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn up(t: &Topology, duration: Option<f64>, sim: bool) -> anyhow::Result<RunReport> {
+    let interrupt = Arc::new(AtomicBool::new(false));
+    {
+        let interrupt = Arc::clone(&interrupt);
+        ctrlc::set_handler(move || {
+            if interrupt.swap(true, Ordering::SeqCst) {
+                eprintln!("second Ctrl-C: exiting without running stop hooks");
+                std::process::exit(130);
+            }
+            eprintln!("stopping (Ctrl-C again to exit at once)...");
+        })
+        .context("installing the Ctrl-C handler")?;
+    }
+    let registry = actors::registry();
+    let duration = duration.map(Duration::from_secs_f64).or(t.duration);
+    if t.nodes.len() > 1 {
+        tracing::warn!(
+            "`{}` places its actors in {} nodes; this build runs every node in this one process",
+            t.name,
+            t.nodes.len()
+        );
+    }
+    let report = if sim || t.clock == ClockMode::Sim {
+        let duration = duration.unwrap_or_else(|| {
+            tracing::info!("no duration given: simulating {DEFAULT_SIM_SECONDS} s");
+            Duration::from_secs_f64(DEFAULT_SIM_SECONDS)
+        });
+        tracing::info!("running `{}` deterministically for {:.3} s of simulated time (seed {})", t.name, duration.as_secs_f64(), t.seed);
+        exec::sim::run(t, &registry, duration, &interrupt)?
+    } else {
+        match duration {
+            Some(d) => tracing::info!("running `{}` for {:.3} s (Ctrl-C stops)", t.name, d.as_secs_f64()),
+            None => tracing::info!("running `{}` until Ctrl-C", t.name),
+        }
+        exec::wall::run(t, &registry, duration, &interrupt)?
+    };
+    Ok(report)
+}
