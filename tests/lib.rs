@@ -1,0 +1,167 @@
+//! Helpers shared by the workspace-level tests: paths, loading, a [`Probe`] that records what a
+//! run published, and small test-only actor kinds ([`test_registry`]).
+
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, PoisonError};
+
+use runtime_core::message::Scalar;
+use runtime_core::{Actor, ActorError, BuildError, Context, Input, Message, Output, Params, PortSpec, Ports, Registry};
+use serde::Deserialize;
+use runtime_core::topology::{self, Topology};
+use runtime_core::transport::{Tap, TopicKey};
+
+/// The workspace root.
+pub fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root").to_owned()
+}
+
+/// Loads `relative` (from the workspace root) with every kind of the `actors` crate.
+pub fn load(relative: &str) -> Topology {
+    let path = root().join(relative);
+    topology::load(&path, &actors::registry()).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// Loads a topology given as text, with every kind of the `actors` crate.
+pub fn load_str(text: &str) -> Result<Topology, topology::TopologyError> {
+    topology::parse_str(text, Path::new("inline.yaml"), &actors::registry())
+}
+
+/// One recorded publication.
+#[derive(Clone, Debug)]
+pub struct Record {
+    /// Publishing actor.
+    pub actor: String,
+    /// Output port.
+    pub port: String,
+    /// The message bytes.
+    pub bytes: Vec<u8>,
+}
+
+/// A tap that keeps every publication of the run.
+#[derive(Default)]
+pub struct Probe(Mutex<Vec<Record>>);
+
+impl Probe {
+    /// A probe to pass in `RunOptions::taps`.
+    pub fn new() -> Arc<Self> {
+        Arc::default()
+    }
+
+    /// Every message published on `actor.port`, decoded as `M`, in order.
+    pub fn messages<M: Message>(&self, actor: &str, port: &str) -> Vec<M> {
+        let records = self.0.lock().unwrap_or_else(PoisonError::into_inner);
+        records
+            .iter()
+            .filter(|r| r.actor == actor && r.port == port)
+            .map(|r| M::from_bytes(&r.bytes).expect("message of the expected type"))
+            .collect()
+    }
+
+    /// Every publication, in order.
+    pub fn all(&self) -> Vec<Record> {
+        self.0.lock().unwrap_or_else(PoisonError::into_inner).clone()
+    }
+}
+
+impl Tap for Probe {
+    fn published(&self, key: &TopicKey, _type_name: &'static str, bytes: &[u8]) {
+        self.0.lock().unwrap_or_else(PoisonError::into_inner).push(Record {
+            actor: key.actor.clone(),
+            port: key.port.clone(),
+            bytes: bytes.to_vec(),
+        });
+    }
+}
+
+// Test-only kinds: an actor is testable with a few lines and no system around it.
+
+
+#[derive(Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NoParams {}
+impl Params for NoParams {}
+
+/// Publishes its tick count.
+pub struct Ticker {
+    out: Output<Scalar>,
+}
+
+impl Actor for Ticker {
+    type Params = NoParams;
+    const PORTS: &'static [PortSpec] = &[PortSpec::output::<Scalar>("count", "ticks so far")];
+    fn build(_: NoParams, ports: &mut Ports) -> Result<Self, BuildError> {
+        Ok(Self { out: ports.output("count")? })
+    }
+    fn tick(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
+        self.out.publish(Scalar { value: ctx.ticks() as f64, ..Default::default() })?;
+        Ok(())
+    }
+}
+
+/// Echoes every input it receives (used as an async actor with a compute time).
+pub struct Echo {
+    input: Input<Scalar>,
+    out: Output<Scalar>,
+}
+
+impl Actor for Echo {
+    type Params = NoParams;
+    const PORTS: &'static [PortSpec] =
+        &[PortSpec::queue::<Scalar>("input", 64, "values"), PortSpec::output::<Scalar>("echo", "the same values")];
+    fn build(_: NoParams, ports: &mut Ports) -> Result<Self, BuildError> {
+        Ok(Self { input: ports.input("input")?, out: ports.output("echo")? })
+    }
+    fn tick(&mut self, _ctx: &mut Context) -> Result<(), ActorError> {
+        while let Some(m) = self.input.recv() {
+            self.out.publish(m)?;
+        }
+        Ok(())
+    }
+}
+
+/// Fails every other tick and panics at its fifth.
+pub struct Faulty;
+
+impl Actor for Faulty {
+    type Params = NoParams;
+    const PORTS: &'static [PortSpec] = &[];
+    fn build(_: NoParams, _: &mut Ports) -> Result<Self, BuildError> {
+        Ok(Self)
+    }
+    fn tick(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
+        match ctx.ticks() {
+            4 => panic!("deliberate panic in a test actor"),
+            n if n % 2 == 1 => Err(ActorError::failed("deliberate failure")),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// The `actors` kinds plus the test-only kinds.
+pub fn test_registry() -> Registry {
+    let mut r = actors::registry();
+    r.register::<Ticker>("test.ticker", "publishes its tick count")
+        .register::<Echo>("test.echo", "echoes its input")
+        .register::<Faulty>("test.faulty", "fails and panics")
+        .register::<StopMarker>("test.stop_marker", "publishes 42 from its stop hook");
+    r
+}
+
+/// Publishes 42 from its stop hook, so tests can see that stop hooks ran.
+pub struct StopMarker {
+    out: Output<Scalar>,
+}
+
+impl Actor for StopMarker {
+    type Params = NoParams;
+    const PORTS: &'static [PortSpec] = &[PortSpec::output::<Scalar>("stopped", "42 when stopped")];
+    fn build(_: NoParams, ports: &mut Ports) -> Result<Self, BuildError> {
+        Ok(Self { out: ports.output("stopped")? })
+    }
+    fn tick(&mut self, _ctx: &mut Context) -> Result<(), ActorError> {
+        Ok(())
+    }
+    fn stop(&mut self, _ctx: &mut Context) {
+        let _ = self.out.publish(Scalar { value: 42.0, ..Default::default() });
+    }
+}

@@ -9,12 +9,12 @@ mod summary;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use anyhow::Context as _;
 use clap::{Parser, Subcommand, ValueEnum};
-use runtime_core::exec::{self, RunReport};
+use runtime_core::exec::{self, RunOptions, RunReport};
 use runtime_core::topology::{self, ClockMode, Topology, TopologyError};
 
 /// Default simulated duration when neither the command line nor the topology gives one.
@@ -146,9 +146,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 }
 
 fn up(t: &Topology, duration: Option<f64>, sim: bool) -> anyhow::Result<RunReport> {
-    let interrupt = Arc::new(AtomicBool::new(false));
+    let mut options = RunOptions::default();
     {
-        let interrupt = Arc::clone(&interrupt);
+        let interrupt = Arc::clone(&options.interrupt);
         ctrlc::set_handler(move || {
             if interrupt.swap(true, Ordering::SeqCst) {
                 eprintln!("second Ctrl-C: exiting without running stop hooks");
@@ -173,13 +173,15 @@ fn up(t: &Topology, duration: Option<f64>, sim: bool) -> anyhow::Result<RunRepor
             Duration::from_secs_f64(DEFAULT_SIM_SECONDS)
         });
         tracing::info!("running `{}` deterministically for {:.3} s of simulated time (seed {})", t.name, duration.as_secs_f64(), t.seed);
-        exec::sim::run(t, &registry, duration, &interrupt)?
+        options.duration = Some(duration);
+        exec::sim::run(t, &registry, &options)?
     } else {
         match duration {
             Some(d) => tracing::info!("running `{}` for {:.3} s (Ctrl-C stops)", t.name, d.as_secs_f64()),
             None => tracing::info!("running `{}` until Ctrl-C", t.name),
         }
-        exec::wall::run(t, &registry, duration, &interrupt)?
+        options.duration = duration;
+        exec::wall::run(t, &registry, &options)?
     };
     Ok(report)
 }

@@ -16,6 +16,7 @@ use std::collections::HashMap;
 use std::fmt;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use crate::actor::{ActorError, Context, DynActor, RunControl};
@@ -24,7 +25,36 @@ use crate::port::{BuildError, Deferral, InputWiring, Ports};
 use crate::registry::Registry;
 use crate::topology::{ActorSpec, ExecClass, Topology, Trigger};
 use crate::transport::inproc::InProcess;
-use crate::transport::{TopicKey, Wake};
+use crate::transport::{Tap, TopicKey, Wake};
+
+/// How a run is started and observed.
+#[derive(Clone, Default)]
+pub struct RunOptions {
+    /// Stop after this long (simulated time in deterministic mode). Deterministic runs need one.
+    pub duration: Option<Duration>,
+    /// Set from outside (Ctrl-C) to stop the run.
+    pub interrupt: Arc<AtomicBool>,
+    /// Shown every publication, in order (recorders, test probes).
+    pub taps: Vec<Arc<dyn Tap>>,
+}
+
+impl RunOptions {
+    /// Options for a run of `duration`.
+    pub fn for_duration(duration: Duration) -> Self {
+        Self { duration: Some(duration), ..Default::default() }
+    }
+}
+
+/// Shows each publication to several taps.
+pub(crate) struct Taps(pub Vec<Arc<dyn Tap>>);
+
+impl Tap for Taps {
+    fn published(&self, key: &TopicKey, type_name: &'static str, bytes: &[u8]) {
+        for t in &self.0 {
+            t.published(key, type_name, bytes);
+        }
+    }
+}
 
 /// Why a run could not start.
 #[derive(Debug, thiserror::Error)]
@@ -53,6 +83,9 @@ pub enum RunError {
         /// The kind.
         kind: String,
     },
+    /// A deterministic run was asked for without a duration.
+    #[error("a deterministic run needs a duration")]
+    NoDuration,
     /// The OS refused a thread or runtime.
     #[error("starting the executor: {0}")]
     Os(#[from] std::io::Error),

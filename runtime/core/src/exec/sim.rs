@@ -13,21 +13,23 @@
 //!   While busy it does not tick again; a trigger that arrives meanwhile makes it tick once
 //!   more on completion, a periodic tick that falls due meanwhile is skipped and counted.
 //!
+//! When an actor requests a stop (or the run is interrupted), async ticks already under way
+//! still complete and deliver; nothing else runs.
+//!
 //! Every publication goes through a [`TraceDigest`], whose hex the run reports.
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex, PoisonError};
-use std::time::Duration;
 
-use super::{RunError, RunReport, StopReason, build_actors};
+use super::{RunError, RunOptions, RunReport, StopReason, Taps, build_actors};
 use crate::actor::RunControl;
 use crate::clock::{Clock, Time};
 use crate::registry::Registry;
 use crate::topology::{ExecClass, Topology, Trigger};
 use crate::trace::TraceDigest;
-use crate::transport::Wake;
+use crate::transport::{Tap, Wake};
 use crate::transport::inproc::InProcess;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -52,11 +54,15 @@ impl Wake for SimWake {
     }
 }
 
-/// Runs `topology` deterministically for `duration` of simulated time (or until an actor asks
-/// to stop, or `interrupt` is set).
-pub fn run(topology: &Topology, registry: &Registry, duration: Duration, interrupt: &AtomicBool) -> Result<RunReport, RunError> {
+/// Runs `topology` deterministically for `options.duration` of simulated time (or until an
+/// actor asks to stop, or `options.interrupt` is set).
+pub fn run(topology: &Topology, registry: &Registry, options: &RunOptions) -> Result<RunReport, RunError> {
+    let duration = options.duration.ok_or(RunError::NoDuration)?;
+    let interrupt = &options.interrupt;
     let digest = Arc::new(TraceDigest::new());
-    let transport = InProcess::with_tap(digest.clone());
+    let mut taps: Vec<Arc<dyn Tap>> = vec![digest.clone()];
+    taps.extend(options.taps.iter().cloned());
+    let transport = InProcess::with_tap(Arc::new(Taps(taps)));
     let clock = Clock::sim();
     let control = Arc::new(RunControl::default());
     let woken = Arc::new(Woken::default());
@@ -96,17 +102,29 @@ pub fn run(topology: &Topology, registry: &Registry, duration: Duration, interru
     }
 
     let mut now = Time::ZERO;
+    // Once a stop is decided, only the completions of async ticks already under way are
+    // delivered (as on the wall clock, where a running tick finishes), then the run ends.
+    let mut stopping: Option<StopReason> = None;
     let stop = loop {
-        if interrupt.load(Ordering::Relaxed) {
-            break StopReason::Interrupted;
+        if stopping.is_none() {
+            if interrupt.load(Ordering::Relaxed) {
+                stopping = Some(StopReason::Interrupted);
+            } else if control.stop_requested() {
+                stopping = Some(StopReason::Requested);
+            }
         }
-        if control.stop_requested() {
-            break StopReason::Requested;
+        if let Some(reason) = stopping
+            && !busy.iter().any(|b| *b)
+        {
+            break reason;
         }
-        let Some(Reverse((t, _, i, event))) = queue.pop() else { break StopReason::Idle };
+        let Some(Reverse((t, _, i, event))) = queue.pop() else { break stopping.unwrap_or(StopReason::Idle) };
         if t > end {
             now = end;
-            break StopReason::Duration;
+            break stopping.unwrap_or(StopReason::Duration);
+        }
+        if stopping.is_some() && event != Event::Complete {
+            continue;
         }
         now = t;
         clock.set(t);

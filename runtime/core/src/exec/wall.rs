@@ -17,7 +17,7 @@ use std::sync::{Arc, OnceLock};
 use std::thread::{self, JoinHandle, Thread};
 use std::time::{Duration, Instant};
 
-use super::{Instance, RunError, RunReport, StopReason, build_actors};
+use super::{Instance, RunError, RunOptions, RunReport, StopReason, Taps, build_actors};
 use crate::actor::RunControl;
 use crate::clock::Clock;
 use crate::registry::Registry;
@@ -62,15 +62,15 @@ enum Waker {
     Task(Arc<TaskWake>),
 }
 
-/// Runs `topology` in real time until `duration` elapses (if given), an actor requests a stop,
-/// or `interrupt` is set.
-pub fn run(
-    topology: &Topology,
-    registry: &Registry,
-    duration: Option<Duration>,
-    interrupt: &AtomicBool,
-) -> Result<RunReport, RunError> {
-    let transport = InProcess::new();
+/// Runs `topology` in real time until `options.duration` elapses (if given), an actor requests
+/// a stop, or `options.interrupt` is set.
+pub fn run(topology: &Topology, registry: &Registry, options: &RunOptions) -> Result<RunReport, RunError> {
+    let (duration, interrupt) = (options.duration, &options.interrupt);
+    let transport = if options.taps.is_empty() {
+        InProcess::new()
+    } else {
+        InProcess::with_tap(Arc::new(Taps(options.taps.clone())))
+    };
     let clock = Clock::wall();
     let control = Arc::new(RunControl::default());
     let mut wakers = Vec::new();

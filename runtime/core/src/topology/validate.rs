@@ -268,6 +268,20 @@ fn wiring(doc: &Doc, registry: &Registry, d: &mut Diags<'_>) -> Vec<Link> {
             d.push(conn.pos, format!("connection `{}` is not of the form `actor.output -> actor.input`", conn.value));
             continue;
         };
+        // The input counts as connected as soon as its own end is valid, so that an error at
+        // the other end is not echoed as "required but not connected".
+        let to_is_input = kinds
+            .get(to.0)
+            .and_then(|k| registry.get(k))
+            .and_then(|k| k.port(to.1))
+            .is_some_and(|p| p.direction == Direction::In);
+        let to_kind_unknown = kinds.get(to.0).is_some_and(|k| registry.get(k).is_none());
+        if to_is_input || to_kind_unknown {
+            if let Some(first) = sources.insert((to.0.to_owned(), to.1.to_owned()), conn.pos) {
+                d.push(conn.pos, format!("input `{}.{}` is already connected at {first}; an input has one source", to.0, to.1));
+                continue;
+            }
+        }
         let ends = [(from, Direction::Out, "output"), (to, Direction::In, "input")];
         let mut resolved = Vec::new();
         for ((actor, port), direction, what) in ends {
@@ -304,10 +318,6 @@ fn wiring(doc: &Doc, registry: &Registry, d: &mut Diags<'_>) -> Vec<Link> {
                     conn.value.trim(), from.0, from.1, out.type_name, to.0, to.1, inp.type_name
                 ),
             );
-            continue;
-        }
-        if let Some(first) = sources.insert((to.0.to_owned(), to.1.to_owned()), conn.pos) {
-            d.push(conn.pos, format!("input `{}.{}` is already connected at {first}; an input has one source", to.0, to.1));
             continue;
         }
         links.push(Link {
