@@ -5,14 +5,20 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use runtime_core::message::Scalar;
-use runtime_core::{Actor, ActorError, BuildError, Context, Input, Message, Output, Params, PortSpec, Ports, Registry};
-use serde::Deserialize;
 use runtime_core::topology::{self, Topology};
 use runtime_core::transport::{Tap, TopicKey};
+use runtime_core::{
+    Actor, ActorError, BuildError, Context, Input, Message, Output, Params, PortSpec, Ports,
+    Registry,
+};
+use serde::Deserialize;
 
 /// The workspace root.
 pub fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root").to_owned()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace root")
+        .to_owned()
 }
 
 /// Loads `relative` (from the workspace root) with every kind of the `actors` crate.
@@ -59,22 +65,27 @@ impl Probe {
 
     /// Every publication, in order.
     pub fn all(&self) -> Vec<Record> {
-        self.0.lock().unwrap_or_else(PoisonError::into_inner).clone()
+        self.0
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
     }
 }
 
 impl Tap for Probe {
     fn published(&self, key: &TopicKey, _type_name: &'static str, bytes: &[u8]) {
-        self.0.lock().unwrap_or_else(PoisonError::into_inner).push(Record {
-            actor: key.actor.clone(),
-            port: key.port.clone(),
-            bytes: bytes.to_vec(),
-        });
+        self.0
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .push(Record {
+                actor: key.actor.clone(),
+                port: key.port.clone(),
+                bytes: bytes.to_vec(),
+            });
     }
 }
 
 // Test-only kinds: an actor is testable with a few lines and no system around it.
-
 
 #[derive(Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -90,10 +101,15 @@ impl Actor for Ticker {
     type Params = NoParams;
     const PORTS: &'static [PortSpec] = &[PortSpec::output::<Scalar>("count", "ticks so far")];
     fn build(_: NoParams, ports: &mut Ports) -> Result<Self, BuildError> {
-        Ok(Self { out: ports.output("count")? })
+        Ok(Self {
+            out: ports.output("count")?,
+        })
     }
     fn tick(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
-        self.out.publish(Scalar { value: ctx.ticks() as f64, ..Default::default() })?;
+        self.out.publish(Scalar {
+            value: ctx.ticks() as f64,
+            ..Default::default()
+        })?;
         Ok(())
     }
 }
@@ -106,10 +122,15 @@ pub struct Echo {
 
 impl Actor for Echo {
     type Params = NoParams;
-    const PORTS: &'static [PortSpec] =
-        &[PortSpec::queue::<Scalar>("input", 64, "values"), PortSpec::output::<Scalar>("echo", "the same values")];
+    const PORTS: &'static [PortSpec] = &[
+        PortSpec::queue::<Scalar>("input", 64, "values"),
+        PortSpec::output::<Scalar>("echo", "the same values"),
+    ];
     fn build(_: NoParams, ports: &mut Ports) -> Result<Self, BuildError> {
-        Ok(Self { input: ports.input("input")?, out: ports.output("echo")? })
+        Ok(Self {
+            input: ports.input("input")?,
+            out: ports.output("echo")?,
+        })
     }
     fn tick(&mut self, _ctx: &mut Context) -> Result<(), ActorError> {
         while let Some(m) = self.input.recv() {
@@ -156,12 +177,17 @@ impl Actor for StopMarker {
     type Params = NoParams;
     const PORTS: &'static [PortSpec] = &[PortSpec::output::<Scalar>("stopped", "42 when stopped")];
     fn build(_: NoParams, ports: &mut Ports) -> Result<Self, BuildError> {
-        Ok(Self { out: ports.output("stopped")? })
+        Ok(Self {
+            out: ports.output("stopped")?,
+        })
     }
     fn tick(&mut self, _ctx: &mut Context) -> Result<(), ActorError> {
         Ok(())
     }
     fn stop(&mut self, _ctx: &mut Context) {
-        let _ = self.out.publish(Scalar { value: 42.0, ..Default::default() });
+        let _ = self.out.publish(Scalar {
+            value: 42.0,
+            ..Default::default()
+        });
     }
 }

@@ -23,7 +23,10 @@ fn yaml_files(dir: &Path, prefix: &str) -> Vec<std::path::PathBuf> {
 fn every_topology_and_valid_fixture_loads() {
     let mut files = yaml_files(&root().join("topology"), "");
     files.extend(yaml_files(&root().join("tests/fixtures"), "valid-"));
-    assert!(files.len() >= 4, "expected topology files and valid fixtures, found {files:?}");
+    assert!(
+        files.len() >= 4,
+        "expected topology files and valid fixtures, found {files:?}"
+    );
     let registry = actors::registry();
     for f in files {
         if let Err(e) = topology::load(&f, &registry) {
@@ -43,16 +46,28 @@ fn every_invalid_fixture_is_refused_with_its_message_and_position() {
             .lines()
             .find_map(|l| l.strip_prefix("# expect: "))
             .unwrap_or_else(|| panic!("{} has no `# expect:` line", f.display()));
-        let (pos, message) = expect.split_once(' ').expect("`# expect: LINE:COL MESSAGE`");
+        let (pos, message) = expect
+            .split_once(' ')
+            .expect("`# expect: LINE:COL MESSAGE`");
         let err = match topology::load(&f, &registry) {
             Ok(_) => panic!("{} was accepted", f.display()),
             Err(e) => e,
         };
-        let found = err.diagnostics().iter().any(|d| d.pos.to_string() == pos && d.message == message);
-        assert!(found, "{}: expected `{pos} {message}`, got:\n{err}", f.display());
+        let found = err
+            .diagnostics()
+            .iter()
+            .any(|d| d.pos.to_string() == pos && d.message == message);
+        assert!(
+            found,
+            "{}: expected `{pos} {message}`, got:\n{err}",
+            f.display()
+        );
         // The rendered error names the file, the position and the message.
         let rendered = err.to_string();
-        assert!(rendered.contains(&format!("{}:{pos}: {message}", f.display())), "{rendered}");
+        assert!(
+            rendered.contains(&format!("{}:{pos}: {message}", f.display())),
+            "{rendered}"
+        );
     }
 }
 
@@ -64,7 +79,11 @@ fn refused(bytes: &[u8], name: &str) -> String {
     let started = std::time::Instant::now();
     let result = topology::load(&path, &actors::registry());
     // Not a timing assertion on performance: a generous bound that catches a hang.
-    assert!(started.elapsed().as_secs() < 20, "{name}: took {:?}", started.elapsed());
+    assert!(
+        started.elapsed().as_secs() < 20,
+        "{name}: took {:?}",
+        started.elapsed()
+    );
     match result {
         Ok(_) => panic!("{name} was accepted"),
         Err(e) => e.to_string(),
@@ -78,7 +97,10 @@ fn huge_files_are_refused_before_parsing() {
         text.push_str("# padding padding padding padding padding padding padding padding\n");
     }
     let e = refused(text.as_bytes(), "huge.yaml");
-    assert!(e.contains("huge.yaml:1:1: file is larger than 1024 KiB"), "{e}");
+    assert!(
+        e.contains("huge.yaml:1:1: file is larger than 1024 KiB"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -92,7 +114,11 @@ fn binary_files_are_refused() {
 
 #[test]
 fn deep_nesting_and_wide_alias_expansion_are_refused() {
-    let deep = format!("name: deep\nactors: {}{}\n", "[".repeat(5000), "]".repeat(5000));
+    let deep = format!(
+        "name: deep\nactors: {}{}\n",
+        "[".repeat(5000),
+        "]".repeat(5000)
+    );
     let e = refused(deep.as_bytes(), "deep.yaml");
     assert!(e.contains("deep.yaml:2:"), "{e}");
     // One anchor referenced a quarter of a million times.
@@ -122,7 +148,10 @@ fn errors_of_one_layer_are_reported_together() {
     let d = e.diagnostics();
     assert_eq!(d.len(), 2, "{e}");
     assert_eq!(d[0].pos.to_string(), "3:38");
-    assert!(d[1].message.contains("did you mean `demo.setpoint`?"), "{e}");
+    assert!(
+        d[1].message.contains("did you mean `demo.setpoint`?"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -136,14 +165,21 @@ fn placement_decides_the_carrier_of_each_link() {
             .unwrap_or_else(|| panic!("no link {from} -> {to}"))
     };
     assert_eq!(carrier("pid", "plant"), Carrier::InProcess, "same node");
-    assert_eq!(carrier("setpoint", "pid"), Carrier::Iceoryx2, "same host, other node");
+    assert_eq!(
+        carrier("setpoint", "pid"),
+        Carrier::Iceoryx2,
+        "same host, other node"
+    );
     assert_eq!(carrier("sensor", "shadow"), Carrier::Zenoh, "other host");
     assert_eq!(t.actor("shadow").map(|a| a.node.as_str()), Some("tuning"));
     // Anchors and aliases carry parameters over.
-    assert_eq!(t.actor("shadow").map(|a| a.params.clone()), t.actor("pid").map(|a| a.params.clone()).map(|mut p| {
-        p.pos = t.actor("shadow").expect("shadow").params.pos;
-        p
-    }));
+    assert_eq!(
+        t.actor("shadow").map(|a| a.params.clone()),
+        t.actor("pid").map(|a| a.params.clone()).map(|mut p| {
+            p.pos = t.actor("shadow").expect("shadow").params.pos;
+            p
+        })
+    );
 }
 
 #[test]

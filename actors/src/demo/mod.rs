@@ -22,8 +22,20 @@ use runtime_core::Registry;
 /// Registers the demo kinds.
 pub fn register(r: &mut Registry) {
     r.register::<Setpoint>("demo.setpoint", "square-wave set-point generator")
-        .register::<MassSpring>("demo.mass_spring", "mass–spring–damper plant, force in, position out")
-        .register::<PositionSensor>("demo.position_sensor", "position sensor with seeded Gaussian noise")
-        .register::<Pid>("demo.pid", "PID position controller with output limit and anti-windup")
-        .register::<TrackingMonitor>("demo.tracking_monitor", "async tracking-error monitor that ends episodes");
+        .register::<MassSpring>(
+            "demo.mass_spring",
+            "mass–spring–damper plant, force in, position out",
+        )
+        .register::<PositionSensor>(
+            "demo.position_sensor",
+            "position sensor with seeded Gaussian noise",
+        )
+        .register::<Pid>(
+            "demo.pid",
+            "PID position controller with output limit and anti-windup",
+        )
+        .register::<TrackingMonitor>(
+            "demo.tracking_monitor",
+            "async tracking-error monitor that ends episodes",
+        );
 }

@@ -7,7 +7,10 @@
 use std::time::Duration;
 
 use runtime_core::message::{EpisodeEvent, EpisodePhase, Scalar};
-use runtime_core::{Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports, Time};
+use runtime_core::{
+    Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
+    Time,
+};
 use serde::Deserialize;
 
 /// Parameters of [`TrackingMonitor`].
@@ -59,7 +62,10 @@ impl Actor for TrackingMonitor {
     const PORTS: &'static [PortSpec] = &[
         PortSpec::queue::<Scalar>("measurement", 1024, "measured positions, every one"),
         PortSpec::latest::<Scalar>("setpoint", "desired position"),
-        PortSpec::output::<Scalar>("rms_error", "RMS tracking error of the samples since the last tick, m"),
+        PortSpec::output::<Scalar>(
+            "rms_error",
+            "RMS tracking error of the samples since the last tick, m",
+        ),
         PortSpec::output::<EpisodeEvent>("episode", "episode starts and ends"),
     ];
 
@@ -82,7 +88,9 @@ impl Actor for TrackingMonitor {
     }
 
     fn tick(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
-        let Some(sp) = self.setpoint.latest().map(|m| m.value) else { return Ok(()) };
+        let Some(sp) = self.setpoint.latest().map(|m| m.value) else {
+            return Ok(());
+        };
         let (mut sum, mut n) = (0.0, 0usize);
         while let Some(m) = self.measurement.recv() {
             if m.value.is_finite() {
@@ -92,7 +100,10 @@ impl Actor for TrackingMonitor {
         }
         self.processed = n;
         if n > 0 {
-            self.rms_out.publish(Scalar { value: (sum / n as f64).sqrt(), ..Default::default() })?;
+            self.rms_out.publish(Scalar {
+                value: (sum / n as f64).sqrt(),
+                ..Default::default()
+            })?;
             self.episode_sq_error += sum;
             self.episode_samples += n as u64;
         }
@@ -121,12 +132,19 @@ impl Actor for TrackingMonitor {
     }
 
     fn compute_time(&self) -> Option<Duration> {
-        Some(Duration::from_secs_f64(self.processed as f64 * self.p.cost_per_sample_us * 1e-6))
+        Some(Duration::from_secs_f64(
+            self.processed as f64 * self.p.cost_per_sample_us * 1e-6,
+        ))
     }
 }
 
 impl TrackingMonitor {
-    fn publish_event(&mut self, ctx: &Context, phase: EpisodePhase, value: f64) -> Result<(), ActorError> {
+    fn publish_event(
+        &mut self,
+        ctx: &Context,
+        phase: EpisodePhase,
+        value: f64,
+    ) -> Result<(), ActorError> {
         self.events.publish(EpisodeEvent {
             episode: ctx.episode(),
             phase: phase as u32,

@@ -1,7 +1,10 @@
 //! A PID position controller with an output limit and conditional-integration anti-windup.
 
 use runtime_core::message::Scalar;
-use runtime_core::{Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports, Time};
+use runtime_core::{
+    Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
+    Time,
+};
 use serde::Deserialize;
 
 /// Parameters of [`Pid`].
@@ -64,8 +67,10 @@ impl Actor for Pid {
     }
 
     fn tick(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
-        let (Some(sp), Some(y)) = (self.setpoint.latest().map(|m| m.value), self.measurement.latest().map(|m| m.value))
-        else {
+        let (Some(sp), Some(y)) = (
+            self.setpoint.latest().map(|m| m.value),
+            self.measurement.latest().map(|m| m.value),
+        ) else {
             return Ok(());
         };
         let now = ctx.now();
@@ -78,13 +83,17 @@ impl Actor for Pid {
             None => (0.0, 0.0),
         };
         self.last = Some((now, error));
-        let unclamped = self.p.kp * error + self.p.ki * (self.integral + error * dt) + self.p.kd * derivative;
+        let unclamped =
+            self.p.kp * error + self.p.ki * (self.integral + error * dt) + self.p.kd * derivative;
         // Integrate only while the output is not saturated (anti-windup).
         if unclamped.abs() < self.p.limit {
             self.integral += error * dt;
         }
         let value = unclamped.clamp(-self.p.limit, self.p.limit);
-        self.force.publish(Scalar { value, ..Default::default() })?;
+        self.force.publish(Scalar {
+            value,
+            ..Default::default()
+        })?;
         Ok(())
     }
 

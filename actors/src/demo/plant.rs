@@ -4,7 +4,10 @@
 //! sub-steps of at most 1 ms so that a slow tick rate does not make it unstable.
 
 use runtime_core::message::Scalar;
-use runtime_core::{Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports, Time};
+use runtime_core::{
+    Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
+    Time,
+};
 use serde::Deserialize;
 
 /// Parameters of [`MassSpring`].
@@ -114,7 +117,10 @@ impl Actor for MassSpring {
             self.integrate(force, now.since(last).as_secs_f64());
         }
         self.last = Some(now);
-        self.position_out.publish(Scalar { value: self.position, ..Default::default() })?;
+        self.position_out.publish(Scalar {
+            value: self.position,
+            ..Default::default()
+        })?;
         Ok(())
     }
 

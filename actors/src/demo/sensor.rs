@@ -1,7 +1,9 @@
 //! A position sensor: the true position plus seeded Gaussian noise.
 
 use runtime_core::message::Scalar;
-use runtime_core::{Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports};
+use runtime_core::{
+    Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
+};
 use serde::Deserialize;
 
 /// Parameters of [`PositionSensor`].
@@ -38,16 +40,25 @@ impl Actor for PositionSensor {
     ];
 
     fn build(params: PositionSensorParams, ports: &mut Ports) -> Result<Self, BuildError> {
-        Ok(Self { noise_std: params.noise_std, truth: ports.input("truth")?, out: ports.output("measurement")? })
+        Ok(Self {
+            noise_std: params.noise_std,
+            truth: ports.input("truth")?,
+            out: ports.output("measurement")?,
+        })
     }
 
     fn tick(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
-        let Some(truth) = self.truth.recv() else { return Ok(()) };
+        let Some(truth) = self.truth.recv() else {
+            return Ok(());
+        };
         if !truth.value.is_finite() {
             return Err(ActorError::failed("non-finite position refused"));
         }
         let value = truth.value + self.noise_std * ctx.gaussian();
-        self.out.publish(Scalar { value, ..Default::default() })?;
+        self.out.publish(Scalar {
+            value,
+            ..Default::default()
+        })?;
         Ok(())
     }
 }

@@ -1,7 +1,9 @@
 //! A square-wave set-point.
 
 use runtime_core::message::Scalar;
-use runtime_core::{Actor, ActorError, BuildError, Context, Output, ParamError, Params, PortSpec, Ports};
+use runtime_core::{
+    Actor, ActorError, BuildError, Context, Output, ParamError, Params, PortSpec, Ports,
+};
 use serde::Deserialize;
 
 /// Parameters of [`Setpoint`].
@@ -30,7 +32,10 @@ impl Params for SetpointParams {
     fn validate(&self) -> Result<(), ParamError> {
         ParamError::positive("period_s", self.period_s)?;
         if !self.amplitude.is_finite() || !self.offset.is_finite() {
-            return Err(ParamError::new("amplitude", "amplitude and offset must be finite"));
+            return Err(ParamError::new(
+                "amplitude",
+                "amplitude and offset must be finite",
+            ));
         }
         Ok(())
     }
@@ -44,17 +49,24 @@ pub struct Setpoint {
 
 impl Actor for Setpoint {
     type Params = SetpointParams;
-    const PORTS: &'static [PortSpec] = &[PortSpec::output::<Scalar>("setpoint", "the set-point, m")];
+    const PORTS: &'static [PortSpec] =
+        &[PortSpec::output::<Scalar>("setpoint", "the set-point, m")];
 
     fn build(params: SetpointParams, ports: &mut Ports) -> Result<Self, BuildError> {
-        Ok(Self { out: ports.output("setpoint")?, params })
+        Ok(Self {
+            out: ports.output("setpoint")?,
+            params,
+        })
     }
 
     fn tick(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
         let phase = (ctx.now().as_secs_f64() / self.params.period_s).fract();
         let sign = if phase < 0.5 { 1.0 } else { -1.0 };
         let value = self.params.offset + sign * self.params.amplitude;
-        self.out.publish(Scalar { value, ..Default::default() })?;
+        self.out.publish(Scalar {
+            value,
+            ..Default::default()
+        })?;
         Ok(())
     }
 }

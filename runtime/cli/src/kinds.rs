@@ -23,10 +23,17 @@ fn render_kind(s: &mut String, kind: &KindInfo) {
     let _ = writeln!(s, "  ports:");
     for p in kind.ports {
         let (dir, mode) = match p.direction {
-            Direction::In => ("in ", format!("{}{}", p.mode, if p.required { "" } else { ", optional" })),
+            Direction::In => (
+                "in ",
+                format!("{}{}", p.mode, if p.required { "" } else { ", optional" }),
+            ),
             Direction::Out => ("out", String::new()),
         };
-        let _ = writeln!(s, "    {dir} {:<16} {:<18} {:<16} {}", p.name, p.type_name, mode, p.doc);
+        let _ = writeln!(
+            s,
+            "    {dir} {:<16} {:<18} {:<16} {}",
+            p.name, p.type_name, mode, p.doc
+        );
     }
     let schema = (kind.params_schema)();
     let schema = schema.as_value();
@@ -60,7 +67,12 @@ fn render_kind(s: &mut String, kind: &KindInfo) {
 fn type_of(p: &Value) -> String {
     match p.get("type") {
         Some(Value::String(t)) => t.clone(),
-        Some(Value::Array(ts)) => ts.iter().filter_map(Value::as_str).filter(|t| *t != "null").collect::<Vec<_>>().join("|"),
+        Some(Value::Array(ts)) => ts
+            .iter()
+            .filter_map(Value::as_str)
+            .filter(|t| *t != "null")
+            .collect::<Vec<_>>()
+            .join("|"),
         _ if p.get("$ref").is_some() => "object".to_owned(),
         _ if p.get("enum").is_some() => "enum".to_owned(),
         _ => "any".to_owned(),

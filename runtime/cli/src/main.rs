@@ -40,7 +40,7 @@ enum Command {
         /// The topology file.
         file: PathBuf,
         /// Stop after this many seconds (simulated seconds with --sim).
-        #[arg(long, value_parser = positive_seconds)]
+        #[arg(long, value_parser = positive_seconds, allow_negative_numbers = true)]
         duration: Option<f64>,
         /// Run deterministically on simulated time, in one process.
         #[arg(long)]
@@ -73,18 +73,25 @@ enum GraphFormat {
 }
 
 fn positive_seconds(s: &str) -> Result<f64, String> {
-    let v: f64 = s.parse().map_err(|_| format!("`{s}` is not a number of seconds"))?;
+    let v: f64 = s
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number of seconds"))?;
     if v.is_finite() && v > 0.0 && v < 1e9 {
         Ok(v)
     } else {
-        Err(format!("duration must be a finite number of seconds > 0, found {s}"))
+        Err(format!(
+            "duration must be a finite number of seconds > 0, found {s}"
+        ))
     }
 }
 
 fn main() -> ExitCode {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
     match run(Cli::parse()) {
         Ok(code) => code,
         Err(e) => {
@@ -102,7 +109,11 @@ fn load(file: &Path) -> Result<Option<Topology>, anyhow::Error> {
             for d in &diags {
                 eprintln!("error: {d}");
             }
-            eprintln!("{}: {} error(s); nothing was started", file.display(), diags.len());
+            eprintln!(
+                "{}: {} error(s); nothing was started",
+                file.display(),
+                diags.len()
+            );
             Ok(None)
         }
         Err(e) => Err(e.into()),
@@ -112,12 +123,21 @@ fn load(file: &Path) -> Result<Option<Topology>, anyhow::Error> {
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Check { file } => {
-            let Some(t) = load(&file)? else { return Ok(ExitCode::FAILURE) };
+            let Some(t) = load(&file)? else {
+                return Ok(ExitCode::FAILURE);
+            };
             print!("{}", summary::render(&t));
             println!("ok: {} is valid", file.display());
         }
-        Command::Up { file, duration, sim, seed } => {
-            let Some(mut t) = load(&file)? else { return Ok(ExitCode::FAILURE) };
+        Command::Up {
+            file,
+            duration,
+            sim,
+            seed,
+        } => {
+            let Some(mut t) = load(&file)? else {
+                return Ok(ExitCode::FAILURE);
+            };
             if let Some(seed) = seed {
                 t.seed = seed;
             }
@@ -129,13 +149,18 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             if let Some(name) = &name
                 && registry.get(name).is_none()
             {
-                let hint = registry.nearest(name).map(|n| format!("; did you mean `{n}`?")).unwrap_or_default();
+                let hint = registry
+                    .nearest(name)
+                    .map(|n| format!("; did you mean `{n}`?"))
+                    .unwrap_or_default();
                 anyhow::bail!("unknown actor kind `{name}`{hint}");
             }
             print!("{}", kinds::render(&registry, name.as_deref()));
         }
         Command::Graph { file, format } => {
-            let Some(t) = load(&file)? else { return Ok(ExitCode::FAILURE) };
+            let Some(t) = load(&file)? else {
+                return Ok(ExitCode::FAILURE);
+            };
             match format {
                 GraphFormat::Dot => print!("{}", runtime_core::graph::dot(&t)),
                 GraphFormat::Mermaid => print!("{}", runtime_core::graph::mermaid(&t)),
@@ -172,12 +197,21 @@ fn up(t: &Topology, duration: Option<f64>, sim: bool) -> anyhow::Result<RunRepor
             tracing::info!("no duration given: simulating {DEFAULT_SIM_SECONDS} s");
             Duration::from_secs_f64(DEFAULT_SIM_SECONDS)
         });
-        tracing::info!("running `{}` deterministically for {:.3} s of simulated time (seed {})", t.name, duration.as_secs_f64(), t.seed);
+        tracing::info!(
+            "running `{}` deterministically for {:.3} s of simulated time (seed {})",
+            t.name,
+            duration.as_secs_f64(),
+            t.seed
+        );
         options.duration = Some(duration);
         exec::sim::run(t, &registry, &options)?
     } else {
         match duration {
-            Some(d) => tracing::info!("running `{}` for {:.3} s (Ctrl-C stops)", t.name, d.as_secs_f64()),
+            Some(d) => tracing::info!(
+                "running `{}` for {:.3} s (Ctrl-C stops)",
+                t.name,
+                d.as_secs_f64()
+            ),
             None => tracing::info!("running `{}` until Ctrl-C", t.name),
         }
         options.duration = duration;

@@ -7,16 +7,41 @@ use runtime_core::topology::{Topology, Trigger};
 /// Actors (class, trigger, node) and links (type, transport) as aligned text.
 pub fn render(t: &Topology) -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "topology `{}` (seed {}, clock {:?}, {} hosts, {} nodes)", t.name, t.seed, t.clock, t.hosts.len(), t.nodes.len());
+    let _ = writeln!(
+        s,
+        "topology `{}` (seed {}, clock {:?}, {} hosts, {} nodes)",
+        t.name,
+        t.seed,
+        t.clock,
+        t.hosts.len(),
+        t.nodes.len()
+    );
     let _ = writeln!(s, "\nactors:");
-    let _ = writeln!(s, "  {:<18} {:<24} {:<9} {:<22} {:<12}", "name", "kind", "class", "runs", "node@host");
+    let _ = writeln!(
+        s,
+        "  {:<18} {:<24} {:<9} {:<22} {:<12}",
+        "name", "kind", "class", "runs", "node@host"
+    );
     for a in &t.actors {
         let runs = match &a.trigger {
             Trigger::Rate { hz, .. } => format!("{hz} Hz"),
             Trigger::On(ports) => format!("on {}", ports.join(", ")),
         };
-        let host = t.nodes.iter().find(|n| n.name == a.node).map_or("?", |n| n.host.as_str());
-        let _ = writeln!(s, "  {:<18} {:<24} {:<9} {:<22} {}@{}", a.name, a.kind, a.class.to_string(), runs, a.node, host);
+        let host = t
+            .nodes
+            .iter()
+            .find(|n| n.name == a.node)
+            .map_or("?", |n| n.host.as_str());
+        let _ = writeln!(
+            s,
+            "  {:<18} {:<24} {:<9} {:<22} {}@{}",
+            a.name,
+            a.kind,
+            a.class.to_string(),
+            runs,
+            a.node,
+            host
+        );
     }
     let _ = writeln!(s, "\nlinks:");
     if t.links.is_empty() {
@@ -25,7 +50,11 @@ pub fn render(t: &Topology) -> String {
     for l in &t.links {
         let from = format!("{}.{}", l.from_actor, l.from_port);
         let to = format!("{}.{}", l.to_actor, l.to_port);
-        let _ = writeln!(s, "  {from:<26} -> {to:<26} {:<18} via {}", l.type_name, l.carrier);
+        let _ = writeln!(
+            s,
+            "  {from:<26} -> {to:<26} {:<18} via {}",
+            l.type_name, l.carrier
+        );
     }
     s
 }

@@ -51,7 +51,10 @@ impl ParamError {
         if value.is_finite() && value > 0.0 {
             Ok(())
         } else {
-            Err(Self::new(field, format!("expected a finite number > 0, found {value}")))
+            Err(Self::new(
+                field,
+                format!("expected a finite number > 0, found {value}"),
+            ))
         }
     }
 
@@ -60,7 +63,10 @@ impl ParamError {
         if value.is_finite() && value >= 0.0 {
             Ok(())
         } else {
-            Err(Self::new(field, format!("expected a finite number >= 0, found {value}")))
+            Err(Self::new(
+                field,
+                format!("expected a finite number >= 0, found {value}"),
+            ))
         }
     }
 }
@@ -188,7 +194,13 @@ pub struct Context {
 impl Context {
     /// The context of actor `name` in a run with `seed`. The random generator is derived from
     /// the seed and the name only, so it is the same on every run and every machine.
-    pub fn new(name: &str, seed: u64, clock: Clock, period: Option<Duration>, control: Arc<RunControl>) -> Self {
+    pub fn new(
+        name: &str,
+        seed: u64,
+        clock: Clock,
+        period: Option<Duration>,
+        control: Arc<RunControl>,
+    ) -> Self {
         let mut hasher = blake3::Hasher::new();
         hasher.update(b"runtime actor rng v1\0");
         hasher.update(&seed.to_le_bytes());

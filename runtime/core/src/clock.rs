@@ -32,7 +32,10 @@ impl Time {
 
     /// This time plus `d`.
     pub fn after(self, d: Duration) -> Time {
-        Time(self.0.saturating_add(u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)))
+        Time(
+            self.0
+                .saturating_add(u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)),
+        )
     }
 }
 
@@ -51,7 +54,9 @@ pub enum Clock {
 impl Clock {
     /// A wall clock starting now.
     pub fn wall() -> Self {
-        Clock::Wall { start: Instant::now() }
+        Clock::Wall {
+            start: Instant::now(),
+        }
     }
 
     /// A simulated clock at zero.
@@ -62,7 +67,9 @@ impl Clock {
     /// The current time.
     pub fn now(&self) -> Time {
         match self {
-            Clock::Wall { start } => Time(u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX)),
+            Clock::Wall { start } => {
+                Time(u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX))
+            }
             Clock::Sim(t) => Time(t.load(Ordering::Acquire)),
         }
     }

@@ -349,8 +349,10 @@ mod tests {
 
     #[test]
     fn bytes_round_trip_and_wrong_length_is_rejected() {
-        let mut b = Belief::default();
-        b.dim = 2;
+        let mut b = Belief {
+            dim: 2,
+            ..Default::default()
+        };
         b.mean[0] = 1.5;
         b.covariance[1][1] = 0.25;
         b.header.seq = 9;
@@ -363,8 +365,14 @@ mod tests {
     #[test]
     fn type_names_match_iceoryx2_names() {
         // SAFETY: type_name only returns the static name set by the derive.
-        assert_eq!(unsafe { <Belief as ZeroCopySend>::type_name() }, Belief::TYPE_NAME);
-        assert_eq!(unsafe { <Scalar as ZeroCopySend>::type_name() }, "rt.Scalar");
+        assert_eq!(
+            unsafe { <Belief as ZeroCopySend>::type_name() },
+            Belief::TYPE_NAME
+        );
+        assert_eq!(
+            unsafe { <Scalar as ZeroCopySend>::type_name() },
+            "rt.Scalar"
+        );
     }
 
     #[test]

@@ -43,23 +43,58 @@ pub struct PortSpec {
 impl PortSpec {
     /// A required latest-value input of `M`.
     pub const fn latest<M: Message>(name: &'static str, doc: &'static str) -> Self {
-        Self { name, direction: Direction::In, type_name: M::TYPE_NAME, mode: InputMode::Latest, required: true, doc }
+        Self {
+            name,
+            direction: Direction::In,
+            type_name: M::TYPE_NAME,
+            mode: InputMode::Latest,
+            required: true,
+            doc,
+        }
     }
     /// A required queue input of `M` with `depth` slots.
     pub const fn queue<M: Message>(name: &'static str, depth: usize, doc: &'static str) -> Self {
-        Self { name, direction: Direction::In, type_name: M::TYPE_NAME, mode: InputMode::Queue(depth), required: true, doc }
+        Self {
+            name,
+            direction: Direction::In,
+            type_name: M::TYPE_NAME,
+            mode: InputMode::Queue(depth),
+            required: true,
+            doc,
+        }
     }
     /// An output of `M`.
     pub const fn output<M: Message>(name: &'static str, doc: &'static str) -> Self {
-        Self { name, direction: Direction::Out, type_name: M::TYPE_NAME, mode: InputMode::Latest, required: false, doc }
+        Self {
+            name,
+            direction: Direction::Out,
+            type_name: M::TYPE_NAME,
+            mode: InputMode::Latest,
+            required: false,
+            doc,
+        }
     }
     /// A required blob input.
     pub const fn blob_input(name: &'static str, mode: InputMode, doc: &'static str) -> Self {
-        Self { name, direction: Direction::In, type_name: BLOB_TYPE_NAME, mode, required: true, doc }
+        Self {
+            name,
+            direction: Direction::In,
+            type_name: BLOB_TYPE_NAME,
+            mode,
+            required: true,
+            doc,
+        }
     }
     /// A blob output.
     pub const fn blob_output(name: &'static str, doc: &'static str) -> Self {
-        Self { name, direction: Direction::Out, type_name: BLOB_TYPE_NAME, mode: InputMode::Latest, required: false, doc }
+        Self {
+            name,
+            direction: Direction::Out,
+            type_name: BLOB_TYPE_NAME,
+            mode: InputMode::Latest,
+            required: false,
+            doc,
+        }
     }
     /// The same input, but the topology may leave it unconnected.
     pub const fn optional(mut self) -> Self {
@@ -110,11 +145,15 @@ impl Deferral {
         self.active.load(std::sync::atomic::Ordering::Acquire)
     }
     fn defer(&self, publish: Box<dyn FnOnce() + Send>) {
-        self.pending.lock().unwrap_or_else(PoisonError::into_inner).push(publish);
+        self.pending
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .push(publish);
     }
     /// Publishes everything deferred, in the order it was published.
     pub(crate) fn flush(&self) {
-        let pending = std::mem::take(&mut *self.pending.lock().unwrap_or_else(PoisonError::into_inner));
+        let pending =
+            std::mem::take(&mut *self.pending.lock().unwrap_or_else(PoisonError::into_inner));
         for publish in pending {
             publish();
         }
@@ -155,7 +194,17 @@ impl Ports {
         wake: Option<Arc<dyn Wake>>,
         deferral: Option<Arc<Deferral>>,
     ) -> Self {
-        Self { topology: topology.into(), actor: actor.into(), specs, inputs, transport, clock, wake, deferral, taken: Vec::new() }
+        Self {
+            topology: topology.into(),
+            actor: actor.into(),
+            specs,
+            inputs,
+            transport,
+            clock,
+            wake,
+            deferral,
+            taken: Vec::new(),
+        }
     }
 
     /// Ports for testing one actor alone: inputs read the topics of `inputs` (port → topic),
@@ -170,13 +219,30 @@ impl Ports {
     ) -> Self {
         let inputs = inputs
             .iter()
-            .map(|(port, key)| ((*port).to_owned(), InputWiring { source: Some(key.clone()), triggers: false }))
+            .map(|(port, key)| {
+                (
+                    (*port).to_owned(),
+                    InputWiring {
+                        source: Some(key.clone()),
+                        triggers: false,
+                    },
+                )
+            })
             .collect();
         Self::new(topology, actor, specs, inputs, transport, clock, None, None)
     }
 
-    fn take(&mut self, name: &str, direction: Direction, type_name: &'static str) -> Result<&'static PortSpec, BuildError> {
-        let spec = self.specs.iter().find(|s| s.name == name).ok_or_else(|| BuildError::UndeclaredPort(name.into()))?;
+    fn take(
+        &mut self,
+        name: &str,
+        direction: Direction,
+        type_name: &'static str,
+    ) -> Result<&'static PortSpec, BuildError> {
+        let spec = self
+            .specs
+            .iter()
+            .find(|s| s.name == name)
+            .ok_or_else(|| BuildError::UndeclaredPort(name.into()))?;
         if spec.direction != direction || spec.type_name != type_name {
             return Err(BuildError::PortMismatch {
                 port: name.into(),
@@ -193,7 +259,10 @@ impl Ports {
 
     fn wiring(&self, name: &str) -> (Option<TopicKey>, Option<Arc<dyn Wake>>) {
         match self.inputs.get(name) {
-            Some(w) => (w.source.clone(), if w.triggers { self.wake.clone() } else { None }),
+            Some(w) => (
+                w.source.clone(),
+                if w.triggers { self.wake.clone() } else { None },
+            ),
             None => (None, None),
         }
     }
@@ -217,7 +286,10 @@ impl Ports {
     pub fn output<M: Message>(&mut self, name: &str) -> Result<Output<M>, BuildError> {
         self.take(name, Direction::Out, M::TYPE_NAME)?;
         let sender = self.transport.publisher::<M>(&self.key(name))?;
-        Ok(Output { stamp: Stamp::new(&self.actor, self.clock.clone()), sender: self.sender_slot(sender) })
+        Ok(Output {
+            stamp: Stamp::new(&self.actor, self.clock.clone()),
+            sender: self.sender_slot(sender),
+        })
     }
 
     /// Takes blob input `name`.
@@ -235,7 +307,10 @@ impl Ports {
     pub fn blob_output(&mut self, name: &str) -> Result<Output<Blob>, BuildError> {
         self.take(name, Direction::Out, BLOB_TYPE_NAME)?;
         let sender = self.transport.blob_publisher(&self.key(name))?;
-        Ok(Output { stamp: Stamp::new(&self.actor, self.clock.clone()), sender: self.sender_slot(sender) })
+        Ok(Output {
+            stamp: Stamp::new(&self.actor, self.clock.clone()),
+            sender: self.sender_slot(sender),
+        })
     }
 
     fn sender_slot<T>(&self, sender: Box<dyn Sender<T>>) -> SenderSlot<T> {
@@ -291,11 +366,19 @@ struct Stamp {
 
 impl Stamp {
     fn new(actor: &str, clock: Clock) -> Self {
-        Self { source: source_id(actor), seq: 0, clock }
+        Self {
+            source: source_id(actor),
+            seq: 0,
+            clock,
+        }
     }
     fn next(&mut self) -> Header {
         self.seq += 1;
-        Header { stamp_ns: self.clock.now().as_nanos(), seq: self.seq, source: self.source }
+        Header {
+            stamp_ns: self.clock.now().as_nanos(),
+            seq: self.seq,
+            source: self.source,
+        }
     }
 }
 
@@ -347,7 +430,10 @@ impl<T: Stamped> Output<T> {
                 }));
                 Ok(())
             }
-            SenderSlot::Deferred(sender, _) => sender.lock().unwrap_or_else(PoisonError::into_inner).send(&msg),
+            SenderSlot::Deferred(sender, _) => sender
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .send(&msg),
         }
     }
 

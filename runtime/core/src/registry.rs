@@ -21,6 +21,8 @@ pub enum ParamsError {
     Value(ParamError),
 }
 
+type BuildFn = fn(&Node, &mut Ports) -> Result<Box<dyn DynActor>, BuildError>;
+
 /// One registered kind.
 pub struct KindInfo {
     /// The name topologies use, e.g. `demo.pid`.
@@ -32,7 +34,7 @@ pub struct KindInfo {
     /// JSON Schema of its parameters.
     pub params_schema: fn() -> schemars::Schema,
     check: fn(&Node) -> Result<(), ParamsError>,
-    build: fn(&Node, &mut Ports) -> Result<Box<dyn DynActor>, BuildError>,
+    build: BuildFn,
 }
 
 impl KindInfo {
@@ -77,7 +79,11 @@ impl Registry {
     /// programming errors caught by the first test that builds the registry.
     pub fn register<A: Actor>(&mut self, name: &'static str, doc: &'static str) -> &mut Self {
         for (i, p) in A::PORTS.iter().enumerate() {
-            assert!(!A::PORTS[..i].iter().any(|q| q.name == p.name), "kind {name}: port `{}` declared twice", p.name);
+            assert!(
+                !A::PORTS[..i].iter().any(|q| q.name == p.name),
+                "kind {name}: port `{}` declared twice",
+                p.name
+            );
         }
         let info = KindInfo {
             name,
@@ -86,11 +92,15 @@ impl Registry {
             params_schema: || schemars::schema_for!(A::Params),
             check: |node| parse_params::<A::Params>(node).map(|_| ()),
             build: |node, ports| {
-                let params = parse_params::<A::Params>(node).map_err(|e| BuildError::Invalid(e.to_string()))?;
+                let params = parse_params::<A::Params>(node)
+                    .map_err(|e| BuildError::Invalid(e.to_string()))?;
                 Ok(Box::new(A::build(params, ports)?))
             },
         };
-        assert!(self.kinds.insert(name, info).is_none(), "kind {name} registered twice");
+        assert!(
+            self.kinds.insert(name, info).is_none(),
+            "kind {name} registered twice"
+        );
         self
     }
 

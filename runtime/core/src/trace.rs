@@ -14,7 +14,9 @@ pub struct TraceDigest {
 
 impl Default for TraceDigest {
     fn default() -> Self {
-        Self { state: Mutex::new((blake3::Hasher::new(), 0)) }
+        Self {
+            state: Mutex::new((blake3::Hasher::new(), 0)),
+        }
     }
 }
 
@@ -40,7 +42,11 @@ impl Tap for TraceDigest {
     fn published(&self, key: &TopicKey, type_name: &'static str, bytes: &[u8]) {
         let mut state = self.state.lock().unwrap_or_else(PoisonError::into_inner);
         let (hasher, count) = &mut *state;
-        for part in [key.actor.as_bytes(), key.port.as_bytes(), type_name.as_bytes()] {
+        for part in [
+            key.actor.as_bytes(),
+            key.port.as_bytes(),
+            type_name.as_bytes(),
+        ] {
             hasher.update(&(part.len() as u64).to_le_bytes());
             hasher.update(part);
         }

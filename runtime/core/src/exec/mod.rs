@@ -41,7 +41,10 @@ pub struct RunOptions {
 impl RunOptions {
     /// Options for a run of `duration`.
     pub fn for_duration(duration: Duration) -> Self {
-        Self { duration: Some(duration), ..Default::default() }
+        Self {
+            duration: Some(duration),
+            ..Default::default()
+        }
     }
 }
 
@@ -140,8 +143,17 @@ pub struct RunReport {
 
 impl fmt::Display for RunReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "run ended after {:.3} s ({:?})", self.elapsed.as_secs_f64(), self.stop)?;
-        writeln!(f, "{:<20} {:<9} {:>10} {:>7} {:>9} {:>12}", "actor", "class", "ticks", "errors", "overruns", "max tick µs")?;
+        writeln!(
+            f,
+            "run ended after {:.3} s ({:?})",
+            self.elapsed.as_secs_f64(),
+            self.stop
+        )?;
+        writeln!(
+            f,
+            "{:<20} {:<9} {:>10} {:>7} {:>9} {:>12}",
+            "actor", "class", "ticks", "errors", "overruns", "max tick µs"
+        )?;
         for a in &self.actors {
             writeln!(
                 f,
@@ -152,7 +164,11 @@ impl fmt::Display for RunReport {
                 a.errors,
                 a.overruns,
                 a.max_tick.as_secs_f64() * 1e6,
-                if a.panicked { "  (panicked, disabled)" } else { "" }
+                if a.panicked {
+                    "  (panicked, disabled)"
+                } else {
+                    ""
+                }
             )?;
         }
         if let Some(d) = &self.digest {
@@ -238,7 +254,10 @@ pub(crate) fn build_actors(
     for (index, spec) in topology.actors.iter().enumerate() {
         let kind = registry
             .get(&spec.kind)
-            .ok_or_else(|| RunError::UnknownKind { actor: spec.name.clone(), kind: spec.kind.clone() })?;
+            .ok_or_else(|| RunError::UnknownKind {
+                actor: spec.name.clone(),
+                kind: spec.kind.clone(),
+            })?;
         let triggers: &[String] = match &spec.trigger {
             Trigger::On(ports) => ports,
             Trigger::Rate { .. } => &[],
@@ -248,12 +267,17 @@ pub(crate) fn build_actors(
             inputs.insert(
                 link.to_port.clone(),
                 InputWiring {
-                    source: Some(TopicKey::new(&topology.name, &link.from_actor, &link.from_port)),
+                    source: Some(TopicKey::new(
+                        &topology.name,
+                        &link.from_actor,
+                        &link.from_port,
+                    )),
                     triggers: triggers.contains(&link.to_port),
                 },
             );
         }
-        let deferral = (defer_async && spec.class == ExecClass::Async).then(|| Arc::new(Deferral::default()));
+        let deferral =
+            (defer_async && spec.class == ExecClass::Async).then(|| Arc::new(Deferral::default()));
         let wake = wake_for(index, spec);
         let mut ports = Ports::new(
             &topology.name,
@@ -267,16 +291,29 @@ pub(crate) fn build_actors(
         );
         let actor = kind
             .build(&spec.params, &mut ports)
-            .map_err(|source| RunError::Build { actor: spec.name.clone(), source })?;
+            .map_err(|source| RunError::Build {
+                actor: spec.name.clone(),
+                source,
+            })?;
         let period = match spec.trigger {
             Trigger::Rate { period, .. } => Some(period),
             Trigger::On(_) => None,
         };
         instances.push(Instance {
-            ctx: Context::new(&spec.name, topology.seed, clock.clone(), period, Arc::clone(control)),
+            ctx: Context::new(
+                &spec.name,
+                topology.seed,
+                clock.clone(),
+                period,
+                Arc::clone(control),
+            ),
             actor,
             deferral,
-            stats: ActorStats { name: spec.name.clone(), class: spec.class.to_string(), ..Default::default() },
+            stats: ActorStats {
+                name: spec.name.clone(),
+                class: spec.class.to_string(),
+                ..Default::default()
+            },
             episode: control.episode(),
             spec: spec.clone(),
         });
@@ -284,7 +321,10 @@ pub(crate) fn build_actors(
     for inst in &mut instances {
         inst.actor
             .start(&mut inst.ctx)
-            .map_err(|source| RunError::Start { actor: inst.spec.name.clone(), source })?;
+            .map_err(|source| RunError::Start {
+                actor: inst.spec.name.clone(),
+                source,
+            })?;
     }
     Ok(instances)
 }

@@ -29,8 +29,8 @@ use crate::clock::{Clock, Time};
 use crate::registry::Registry;
 use crate::topology::{ExecClass, Topology, Trigger};
 use crate::trace::TraceDigest;
-use crate::transport::{Tap, Wake};
 use crate::transport::inproc::InProcess;
+use crate::transport::{Tap, Wake};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 enum Event {
@@ -50,13 +50,21 @@ struct SimWake {
 
 impl Wake for SimWake {
     fn wake(&self) {
-        self.woken.0.lock().unwrap_or_else(PoisonError::into_inner).push(self.actor);
+        self.woken
+            .0
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .push(self.actor);
     }
 }
 
 /// Runs `topology` deterministically for `options.duration` of simulated time (or until an
 /// actor asks to stop, or `options.interrupt` is set).
-pub fn run(topology: &Topology, registry: &Registry, options: &RunOptions) -> Result<RunReport, RunError> {
+pub fn run(
+    topology: &Topology,
+    registry: &Registry,
+    options: &RunOptions,
+) -> Result<RunReport, RunError> {
     let duration = options.duration.ok_or(RunError::NoDuration)?;
     let interrupt = &options.interrupt;
     let digest = Arc::new(TraceDigest::new());
@@ -73,8 +81,12 @@ pub fn run(topology: &Topology, registry: &Registry, options: &RunOptions) -> Re
         &clock,
         &control,
         |actor, spec| {
-            matches!(spec.trigger, Trigger::On(_))
-                .then(|| Arc::new(SimWake { actor, woken: Arc::clone(&woken) }) as Arc<dyn Wake>)
+            matches!(spec.trigger, Trigger::On(_)).then(|| {
+                Arc::new(SimWake {
+                    actor,
+                    woken: Arc::clone(&woken),
+                }) as Arc<dyn Wake>
+            })
         },
         true,
     )?;
@@ -87,7 +99,8 @@ pub fn run(topology: &Topology, registry: &Registry, options: &RunOptions) -> Re
         seq += 1;
     };
     let n = actors.len();
-    let (mut busy, mut rerun, mut trigger_pending) = (vec![false; n], vec![false; n], vec![false; n]);
+    let (mut busy, mut rerun, mut trigger_pending) =
+        (vec![false; n], vec![false; n], vec![false; n]);
     for (i, a) in actors.iter().enumerate() {
         if matches!(a.spec.trigger, Trigger::Rate { .. }) {
             schedule(&mut queue, Time::ZERO, i, Event::Tick);
@@ -118,7 +131,9 @@ pub fn run(topology: &Topology, registry: &Registry, options: &RunOptions) -> Re
         {
             break reason;
         }
-        let Some(Reverse((t, _, i, event))) = queue.pop() else { break stopping.unwrap_or(StopReason::Idle) };
+        let Some(Reverse((t, _, i, event))) = queue.pop() else {
+            break stopping.unwrap_or(StopReason::Idle);
+        };
         if t > end {
             now = end;
             break stopping.unwrap_or(StopReason::Duration);
@@ -154,7 +169,10 @@ pub fn run(topology: &Topology, registry: &Registry, options: &RunOptions) -> Re
                     }
                     if alive {
                         busy[i] = true;
-                        let compute = actor.actor.compute_time().unwrap_or(actor.spec.compute_time);
+                        let compute = actor
+                            .actor
+                            .compute_time()
+                            .unwrap_or(actor.spec.compute_time);
                         schedule(&mut queue, t.after(compute), i, Event::Complete);
                     }
                 } else {

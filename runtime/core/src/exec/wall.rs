@@ -64,7 +64,11 @@ enum Waker {
 
 /// Runs `topology` in real time until `options.duration` elapses (if given), an actor requests
 /// a stop, or `options.interrupt` is set.
-pub fn run(topology: &Topology, registry: &Registry, options: &RunOptions) -> Result<RunReport, RunError> {
+pub fn run(
+    topology: &Topology,
+    registry: &Registry,
+    options: &RunOptions,
+) -> Result<RunReport, RunError> {
     let (duration, interrupt) = (options.duration, &options.interrupt);
     let transport = if options.taps.is_empty() {
         InProcess::new()
@@ -188,7 +192,11 @@ fn timed_tick(inst: &mut Instance) -> bool {
     alive
 }
 
-fn thread_loop(mut inst: Instance, wake: Option<Arc<ThreadWake>>, control: Arc<RunControl>) -> Instance {
+fn thread_loop(
+    mut inst: Instance,
+    wake: Option<Arc<ThreadWake>>,
+    control: Arc<RunControl>,
+) -> Instance {
     if inst.spec.class == ExecClass::Realtime {
         apply_realtime_settings(&inst.spec.name, inst.spec.priority, inst.spec.cpu);
     }
@@ -222,7 +230,9 @@ fn thread_loop(mut inst: Instance, wake: Option<Arc<ThreadWake>>, control: Arc<R
                 }
             }
         }
-        (Trigger::On(_), None) => tracing::error!(actor = %inst.spec.name, "event-driven actor without a wake handle"),
+        (Trigger::On(_), None) => {
+            tracing::error!(actor = %inst.spec.name, "event-driven actor without a wake handle")
+        }
     }
     inst
 }
@@ -237,7 +247,11 @@ fn sleep_until(deadline: Instant, control: &RunControl) {
     }
 }
 
-async fn async_loop(mut inst: Instance, wake: Option<Arc<TaskWake>>, control: Arc<RunControl>) -> Option<Instance> {
+async fn async_loop(
+    mut inst: Instance,
+    wake: Option<Arc<TaskWake>>,
+    control: Arc<RunControl>,
+) -> Option<Instance> {
     let mut interval = match inst.spec.trigger {
         Trigger::Rate { period, .. } => {
             let mut i = tokio::time::interval(period);
@@ -248,8 +262,12 @@ async fn async_loop(mut inst: Instance, wake: Option<Arc<TaskWake>>, control: Ar
     };
     while !control.stop_requested() {
         let due = match (&mut interval, &wake) {
-            (Some(interval), _) => tokio::time::timeout(STOP_POLL, interval.tick()).await.is_ok(),
-            (None, Some(w)) => tokio::time::timeout(STOP_POLL, w.notify.notified()).await.is_ok(),
+            (Some(interval), _) => tokio::time::timeout(STOP_POLL, interval.tick())
+                .await
+                .is_ok(),
+            (None, Some(w)) => tokio::time::timeout(STOP_POLL, w.notify.notified())
+                .await
+                .is_ok(),
             (None, None) => false,
         };
         if !due {
@@ -282,11 +300,17 @@ fn apply_realtime_settings(actor: &str, priority: Option<u8>, cpu: Option<usize>
     #[cfg(target_os = "linux")]
     {
         if let Some(p) = priority {
-            let param = libc::sched_param { sched_priority: i32::from(p) };
+            let param = libc::sched_param {
+                sched_priority: i32::from(p),
+            };
             // SAFETY: plain syscall on the current thread with a valid parameter struct.
             let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
             if rc != 0 {
-                tracing::warn!(actor, "SCHED_FIFO priority {p} refused ({}); running with normal priority", std::io::Error::last_os_error());
+                tracing::warn!(
+                    actor,
+                    "SCHED_FIFO priority {p} refused ({}); running with normal priority",
+                    std::io::Error::last_os_error()
+                );
             }
         }
         if let Some(c) = cpu {
@@ -297,12 +321,19 @@ fn apply_realtime_settings(actor: &str, priority: Option<u8>, cpu: Option<usize>
                 libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
             };
             if rc != 0 {
-                tracing::warn!(actor, "pinning to CPU {c} refused ({}); running unpinned", std::io::Error::last_os_error());
+                tracing::warn!(
+                    actor,
+                    "pinning to CPU {c} refused ({}); running unpinned",
+                    std::io::Error::last_os_error()
+                );
             }
         }
     }
     #[cfg(not(target_os = "linux"))]
     if priority.is_some() || cpu.is_some() {
-        tracing::warn!(actor, "realtime priority and pinning are only supported on Linux");
+        tracing::warn!(
+            actor,
+            "realtime priority and pinning are only supported on Linux"
+        );
     }
 }

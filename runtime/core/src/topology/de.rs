@@ -79,11 +79,17 @@ impl<'de, T: Deserialize<'de>> Deserialize<'de> for Spanned<T> {
                         pos: Pos { line, col },
                         value,
                     }),
-                    _ => Err(de::Error::custom("spanned values only read from topology files")),
+                    _ => Err(de::Error::custom(
+                        "spanned values only read from topology files",
+                    )),
                 }
             }
         }
-        deserializer.deserialize_struct(SPANNED, SPANNED_FIELDS, SpannedVisitor(std::marker::PhantomData))
+        deserializer.deserialize_struct(
+            SPANNED,
+            SPANNED_FIELDS,
+            SpannedVisitor(std::marker::PhantomData),
+        )
     }
 }
 
@@ -122,7 +128,9 @@ impl<'de> Deserializer<'de> for NodeDe<'de> {
             Value::Int(i) => visitor.visit_i64(*i),
             Value::Float(f) => visitor.visit_f64(*f),
             Value::Str(s) => visitor.visit_borrowed_str(s),
-            Value::Seq(items) => visitor.visit_seq(Items { items: items.iter() }),
+            Value::Seq(items) => visitor.visit_seq(Items {
+                items: items.iter(),
+            }),
             Value::Map(entries) => visitor.visit_map(Entries {
                 entries: entries.iter(),
                 value: None,
@@ -146,7 +154,10 @@ impl<'de> Deserializer<'de> for NodeDe<'de> {
         visitor: V,
     ) -> Result<V::Value, DeError> {
         if name == SPANNED {
-            let r = visitor.visit_map(SpannedAccess { node: self.0, step: 0 });
+            let r = visitor.visit_map(SpannedAccess {
+                node: self.0,
+                step: 0,
+            });
             return self.at(r);
         }
         let _ = fields;
@@ -164,13 +175,19 @@ impl<'de> Deserializer<'de> for NodeDe<'de> {
     ) -> Result<V::Value, DeError> {
         let r = match &self.0.value {
             Value::Str(s) => visitor.visit_enum(s.as_str().into_deserializer()),
-            Value::Map(entries) if entries.len() == 1 => visitor.visit_enum(OneEntryEnum(&entries[0])),
+            Value::Map(entries) if entries.len() == 1 => {
+                visitor.visit_enum(OneEntryEnum(&entries[0]))
+            }
             _ => Err(de::Error::invalid_type(self.unexpected(), &visitor)),
         };
         self.at(r)
     }
 
-    fn deserialize_newtype_struct<V: Visitor<'de>>(self, _name: &'static str, visitor: V) -> Result<V::Value, DeError> {
+    fn deserialize_newtype_struct<V: Visitor<'de>>(
+        self,
+        _name: &'static str,
+        visitor: V,
+    ) -> Result<V::Value, DeError> {
         let r = visitor.visit_newtype_struct(self);
         self.at(r)
     }
@@ -191,8 +208,14 @@ struct Items<'a> {
 
 impl<'de> SeqAccess<'de> for Items<'de> {
     type Error = DeError;
-    fn next_element_seed<T: DeserializeSeed<'de>>(&mut self, seed: T) -> Result<Option<T::Value>, DeError> {
-        self.items.next().map(|n| seed.deserialize(NodeDe(n))).transpose()
+    fn next_element_seed<T: DeserializeSeed<'de>>(
+        &mut self,
+        seed: T,
+    ) -> Result<Option<T::Value>, DeError> {
+        self.items
+            .next()
+            .map(|n| seed.deserialize(NodeDe(n)))
+            .transpose()
     }
     fn size_hint(&self) -> Option<usize> {
         Some(self.items.len())
@@ -206,7 +229,10 @@ struct Entries<'a> {
 
 impl<'de> MapAccess<'de> for Entries<'de> {
     type Error = DeError;
-    fn next_key_seed<K: DeserializeSeed<'de>>(&mut self, seed: K) -> Result<Option<K::Value>, DeError> {
+    fn next_key_seed<K: DeserializeSeed<'de>>(
+        &mut self,
+        seed: K,
+    ) -> Result<Option<K::Value>, DeError> {
         match self.entries.next() {
             None => Ok(None),
             Some((k, v)) => {
@@ -216,7 +242,10 @@ impl<'de> MapAccess<'de> for Entries<'de> {
         }
     }
     fn next_value_seed<V: DeserializeSeed<'de>>(&mut self, seed: V) -> Result<V::Value, DeError> {
-        let node = self.value.take().ok_or_else(|| de::Error::custom("value without a key"))?;
+        let node = self
+            .value
+            .take()
+            .ok_or_else(|| de::Error::custom("value without a key"))?;
         seed.deserialize(NodeDe(node))
     }
 }
@@ -228,7 +257,10 @@ struct SpannedAccess<'a> {
 
 impl<'de> MapAccess<'de> for SpannedAccess<'de> {
     type Error = DeError;
-    fn next_key_seed<K: DeserializeSeed<'de>>(&mut self, seed: K) -> Result<Option<K::Value>, DeError> {
+    fn next_key_seed<K: DeserializeSeed<'de>>(
+        &mut self,
+        seed: K,
+    ) -> Result<Option<K::Value>, DeError> {
         match SPANNED_FIELDS.get(self.step) {
             None => Ok(None),
             Some(field) => seed.deserialize((*field).into_deserializer()).map(Some),
@@ -249,7 +281,10 @@ struct OneEntryEnum<'a>(&'a (Node, Node));
 impl<'de> de::EnumAccess<'de> for OneEntryEnum<'de> {
     type Error = DeError;
     type Variant = NodeDe<'de>;
-    fn variant_seed<V: DeserializeSeed<'de>>(self, seed: V) -> Result<(V::Value, NodeDe<'de>), DeError> {
+    fn variant_seed<V: DeserializeSeed<'de>>(
+        self,
+        seed: V,
+    ) -> Result<(V::Value, NodeDe<'de>), DeError> {
         let variant = seed.deserialize(NodeDe(&self.0.0))?;
         Ok((variant, NodeDe(&self.0.1)))
     }
@@ -266,7 +301,11 @@ impl<'de> de::VariantAccess<'de> for NodeDe<'de> {
     fn tuple_variant<V: Visitor<'de>>(self, _len: usize, visitor: V) -> Result<V::Value, DeError> {
         self.deserialize_any(visitor)
     }
-    fn struct_variant<V: Visitor<'de>>(self, _fields: &'static [&'static str], visitor: V) -> Result<V::Value, DeError> {
+    fn struct_variant<V: Visitor<'de>>(
+        self,
+        _fields: &'static [&'static str],
+        visitor: V,
+    ) -> Result<V::Value, DeError> {
         self.deserialize_any(visitor)
     }
 }
@@ -321,7 +360,12 @@ mod tests {
         let n = node("kp: fast\nname: pid\n");
         let e = from_node::<Gains>(&n).expect_err("type");
         assert_eq!(e.pos, Some(Pos { line: 1, col: 5 }));
-        assert!(e.message.contains("invalid type: string \"fast\", expected f64"), "{}", e.message);
+        assert!(
+            e.message
+                .contains("invalid type: string \"fast\", expected f64"),
+            "{}",
+            e.message
+        );
     }
 
     #[test]
@@ -329,7 +373,11 @@ mod tests {
         let n = node("kp: 1\nname: pid\nmode: medium\n");
         let e = from_node::<Gains>(&n).expect_err("variant");
         assert_eq!(e.pos, Some(Pos { line: 3, col: 7 }));
-        assert!(e.message.contains("unknown variant `medium`"), "{}", e.message);
+        assert!(
+            e.message.contains("unknown variant `medium`"),
+            "{}",
+            e.message
+        );
     }
 
     #[test]

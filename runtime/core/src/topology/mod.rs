@@ -212,21 +212,38 @@ impl TopologyError {
 
 /// Loads and checks the topology in `path` against the kinds of `registry`.
 pub fn load(path: &Path, registry: &Registry) -> Result<Topology, TopologyError> {
-    let io = |source| TopologyError::Io { path: path.to_owned(), source };
+    let io = |source| TopologyError::Io {
+        path: path.to_owned(),
+        source,
+    };
     let file = std::fs::File::open(path).map_err(io)?;
     let mut bytes = Vec::new();
-    file.take(MAX_FILE_BYTES + 1).read_to_end(&mut bytes).map_err(io)?;
+    file.take(MAX_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(io)?;
     let first = |message: String| {
-        TopologyError::Invalid(vec![Diagnostic { file: path.to_owned(), pos: Pos { line: 1, col: 1 }, message }])
+        TopologyError::Invalid(vec![Diagnostic {
+            file: path.to_owned(),
+            pos: Pos { line: 1, col: 1 },
+            message,
+        }])
     };
     if bytes.len() as u64 > MAX_FILE_BYTES {
-        return Err(first(format!("file is larger than {} KiB; a topology file is small text", MAX_FILE_BYTES / 1024)));
+        return Err(first(format!(
+            "file is larger than {} KiB; a topology file is small text",
+            MAX_FILE_BYTES / 1024
+        )));
     }
     let text = String::from_utf8(bytes).map_err(|e| {
-        first(format!("file is not UTF-8 text (invalid byte at offset {}); expected a YAML topology", e.utf8_error().valid_up_to()))
+        first(format!(
+            "file is not UTF-8 text (invalid byte at offset {}); expected a YAML topology",
+            e.utf8_error().valid_up_to()
+        ))
     })?;
     if text.contains('\0') {
-        return Err(first("file contains NUL bytes; expected a YAML topology".into()));
+        return Err(first(
+            "file contains NUL bytes; expected a YAML topology".into(),
+        ));
     }
     parse_str(&text, path, registry)
 }

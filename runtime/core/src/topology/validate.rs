@@ -27,27 +27,48 @@ struct Diags<'a> {
 
 impl Diags<'_> {
     fn push(&mut self, pos: Pos, message: impl Into<String>) {
-        self.list.push(Diagnostic { file: self.file.to_owned(), pos, message: message.into() });
+        self.list.push(Diagnostic {
+            file: self.file.to_owned(),
+            pos,
+            message: message.into(),
+        });
     }
     fn layer_done(&mut self) -> Result<(), Vec<Diagnostic>> {
-        if self.list.is_empty() { Ok(()) } else { Err(std::mem::take(&mut self.list)) }
+        if self.list.is_empty() {
+            Ok(())
+        } else {
+            Err(std::mem::take(&mut self.list))
+        }
     }
 }
 
 fn is_name(s: &str) -> bool {
-    !s.is_empty() && s.len() <= 64 && s.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+    !s.is_empty()
+        && s.len() <= 64
+        && s.bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
 }
 
 const NAME_RULE: &str = "letters, digits, `_` and `-`, at most 64 characters";
 
 /// Runs every layer over `text`.
-pub(crate) fn check(text: &str, file: &Path, registry: &Registry) -> Result<Topology, Vec<Diagnostic>> {
-    let mut d = Diags { file, list: Vec::new() };
+pub(crate) fn check(
+    text: &str,
+    file: &Path,
+    registry: &Registry,
+) -> Result<Topology, Vec<Diagnostic>> {
+    let mut d = Diags {
+        file,
+        list: Vec::new(),
+    };
     // Layer 1: text.
     let root = match yaml::parse(text) {
         Ok(Some(root)) => root,
         Ok(None) => {
-            d.push(Pos { line: 1, col: 1 }, "file is empty; expected a topology mapping with `name` and `actors`");
+            d.push(
+                Pos { line: 1, col: 1 },
+                "file is empty; expected a topology mapping with `name` and `actors`",
+            );
             return Err(d.list);
         }
         Err(e) => {
@@ -56,7 +77,13 @@ pub(crate) fn check(text: &str, file: &Path, registry: &Registry) -> Result<Topo
         }
     };
     if !matches!(root.value, Value::Map(_)) {
-        d.push(root.pos, format!("expected a topology mapping with `name` and `actors` at the top level, found {}", root.value.describe()));
+        d.push(
+            root.pos,
+            format!(
+                "expected a topology mapping with `name` and `actors` at the top level, found {}",
+                root.value.describe()
+            ),
+        );
         return Err(d.list);
     }
     // Layer 2: schema.
@@ -75,10 +102,19 @@ pub(crate) fn check(text: &str, file: &Path, registry: &Registry) -> Result<Topo
     d.layer_done()?;
     let mut actors = actors;
     for a in &mut actors {
-        a.node = placement.get(&a.name).cloned().unwrap_or_else(|| DEFAULT_NODE.to_owned());
+        a.node = placement
+            .get(&a.name)
+            .cloned()
+            .unwrap_or_else(|| DEFAULT_NODE.to_owned());
     }
-    let host_of_node: HashMap<&str, &str> = nodes.iter().map(|n| (n.name.as_str(), n.host.as_str())).collect();
-    let node_of: HashMap<&str, &str> = actors.iter().map(|a| (a.name.as_str(), a.node.as_str())).collect();
+    let host_of_node: HashMap<&str, &str> = nodes
+        .iter()
+        .map(|n| (n.name.as_str(), n.host.as_str()))
+        .collect();
+    let node_of: HashMap<&str, &str> = actors
+        .iter()
+        .map(|a| (a.name.as_str(), a.node.as_str()))
+        .collect();
     let links = links
         .into_iter()
         .map(|mut l| {
@@ -95,13 +131,18 @@ pub(crate) fn check(text: &str, file: &Path, registry: &Registry) -> Result<Topo
         .collect();
     // Layer 5: parameters.
     for a in &actors {
-        let Some(kind) = registry.get(&a.kind) else { continue };
+        let Some(kind) = registry.get(&a.kind) else {
+            continue;
+        };
         if let Err(e) = kind.check_params(&a.params) {
             let (pos, message) = match e {
                 ParamsError::Shape(e) => (e.pos.unwrap_or(a.params.pos), e.message),
                 ParamsError::Value(e) => {
                     let path: Vec<String> = e.field.split('.').map(str::to_owned).collect();
-                    (a.params.find_path(&path).map_or(a.params.pos, |n| n.pos), e.to_string())
+                    (
+                        a.params.find_path(&path).map_or(a.params.pos, |n| n.pos),
+                        e.to_string(),
+                    )
                 }
             };
             d.push(pos, format!("actor `{}` ({}): {message}", a.name, a.kind));
@@ -109,7 +150,10 @@ pub(crate) fn check(text: &str, file: &Path, registry: &Registry) -> Result<Topo
     }
     d.layer_done()?;
 
-    let duration = doc.duration_s.as_ref().map(|s| Duration::from_secs_f64(s.value));
+    let duration = doc
+        .duration_s
+        .as_ref()
+        .map(|s| Duration::from_secs_f64(s.value));
     Ok(Topology {
         name: doc.name.value.clone(),
         seed: doc.seed.map_or(0, |s| s.value),
@@ -127,26 +171,46 @@ fn positive_finite(d: &mut Diags<'_>, v: &Spanned<f64>, what: &str) -> bool {
     if v.value.is_finite() && v.value > 0.0 {
         true
     } else {
-        d.push(v.pos, format!("`{what}` must be a finite number > 0, found {}", v.value));
+        d.push(
+            v.pos,
+            format!("`{what}` must be a finite number > 0, found {}", v.value),
+        );
         false
     }
 }
 
-fn names_and_wiring(doc: &Doc, root: &Node, registry: &Registry, d: &mut Diags<'_>) -> (Vec<ActorSpec>, Vec<Link>) {
+fn names_and_wiring(
+    doc: &Doc,
+    root: &Node,
+    registry: &Registry,
+    d: &mut Diags<'_>,
+) -> (Vec<ActorSpec>, Vec<Link>) {
     if !is_name(&doc.name.value) {
-        d.push(doc.name.pos, format!("topology name `{}` is not valid: use {NAME_RULE}", doc.name.value));
+        d.push(
+            doc.name.pos,
+            format!(
+                "topology name `{}` is not valid: use {NAME_RULE}",
+                doc.name.value
+            ),
+        );
     }
     if let Some(dur) = &doc.duration_s {
         positive_finite(d, dur, "duration_s");
     }
     if doc.actors.value.0.is_empty() {
-        d.push(doc.actors.pos, "`actors` is empty; a topology needs at least one actor");
+        d.push(
+            doc.actors.pos,
+            "`actors` is empty; a topology needs at least one actor",
+        );
     }
     let actors_node = root.get("actors");
     let mut actors = Vec::new();
     for (name, decl) in &doc.actors.value.0 {
         if !is_name(&name.value) {
-            d.push(name.pos, format!("actor name `{}` is not valid: use {NAME_RULE}", name.value));
+            d.push(
+                name.pos,
+                format!("actor name `{}` is not valid: use {NAME_RULE}", name.value),
+            );
         }
         let params = actors_node
             .and_then(|n| n.get(&name.value))
@@ -171,18 +235,33 @@ fn actor_spec(
     d: &mut Diags<'_>,
 ) -> Option<ActorSpec> {
     let Some(kind) = registry.get(&decl.kind.value) else {
-        let hint = registry.nearest(&decl.kind.value).map(|n| format!("; did you mean `{n}`?")).unwrap_or_default();
-        d.push(decl.kind.pos, format!("unknown actor kind `{}`{hint} (`runtime kinds` lists them)", decl.kind.value));
+        let hint = registry
+            .nearest(&decl.kind.value)
+            .map(|n| format!("; did you mean `{n}`?"))
+            .unwrap_or_default();
+        d.push(
+            decl.kind.pos,
+            format!(
+                "unknown actor kind `{}`{hint} (`runtime kinds` lists them)",
+                decl.kind.value
+            ),
+        );
         return None;
     };
     let class = decl.class.as_ref().map_or(ExecClass::Thread, |c| c.value);
     let trigger = match (&decl.rate_hz, &decl.on) {
         (Some(_), Some(on)) => {
-            d.push(on.pos, format!("actor `{name}` has both `rate_hz` and `on`; give one of them"));
+            d.push(
+                on.pos,
+                format!("actor `{name}` has both `rate_hz` and `on`; give one of them"),
+            );
             return None;
         }
         (None, None) => {
-            d.push(pos, format!("actor `{name}` needs `rate_hz` (periodic) or `on` (event-driven)"));
+            d.push(
+                pos,
+                format!("actor `{name}` needs `rate_hz` (periodic) or `on` (event-driven)"),
+            );
             return None;
         }
         (Some(rate), None) => {
@@ -190,10 +269,19 @@ fn actor_spec(
                 return None;
             }
             if rate.value > MAX_RATE_HZ {
-                d.push(rate.pos, format!("`rate_hz` {} is above the maximum of {MAX_RATE_HZ}", rate.value));
+                d.push(
+                    rate.pos,
+                    format!(
+                        "`rate_hz` {} is above the maximum of {MAX_RATE_HZ}",
+                        rate.value
+                    ),
+                );
                 return None;
             }
-            Trigger::Rate { hz: rate.value, period: Duration::from_nanos((1e9 / rate.value).round() as u64) }
+            Trigger::Rate {
+                hz: rate.value,
+                period: Duration::from_nanos((1e9 / rate.value).round() as u64),
+            }
         }
         (None, Some(on)) => {
             if on.value.0.is_empty() {
@@ -214,13 +302,19 @@ fn actor_spec(
         }
     };
     if class == ExecClass::Realtime && !matches!(trigger, Trigger::Rate { .. }) {
-        d.push(pos, format!("realtime actor `{name}` must be periodic: give `rate_hz`"));
+        d.push(
+            pos,
+            format!("realtime actor `{name}` must be periodic: give `rate_hz`"),
+        );
     }
     if let Some(p) = &decl.priority {
         if class != ExecClass::Realtime {
             d.push(p.pos, "`priority` applies to realtime actors only");
         } else if !(1..=99).contains(&p.value) {
-            d.push(p.pos, format!("`priority` must be 1..=99 (SCHED_FIFO), found {}", p.value));
+            d.push(
+                p.pos,
+                format!("`priority` must be 1..=99 (SCHED_FIFO), found {}", p.value),
+            );
         }
     }
     let compute_time = match &decl.compute_time_ms {
@@ -230,7 +324,13 @@ fn actor_spec(
             DEFAULT_COMPUTE_TIME
         }
         Some(c) if !(c.value.is_finite() && c.value >= 0.0) => {
-            d.push(c.pos, format!("`compute_time_ms` must be a finite number >= 0, found {}", c.value));
+            d.push(
+                c.pos,
+                format!(
+                    "`compute_time_ms` must be a finite number >= 0, found {}",
+                    c.value
+                ),
+            );
             DEFAULT_COMPUTE_TIME
         }
         Some(c) => Duration::from_secs_f64(c.value / 1000.0),
@@ -256,16 +356,34 @@ fn endpoint(s: &str) -> Option<(&str, &str)> {
 }
 
 fn wiring(doc: &Doc, registry: &Registry, d: &mut Diags<'_>) -> Vec<Link> {
-    let kinds: HashMap<&str, &str> = doc.actors.value.0.iter().map(|(n, a)| (n.value.as_str(), a.kind.value.as_str())).collect();
+    let kinds: HashMap<&str, &str> = doc
+        .actors
+        .value
+        .0
+        .iter()
+        .map(|(n, a)| (n.value.as_str(), a.kind.value.as_str()))
+        .collect();
     let mut links = Vec::new();
     let mut sources: HashMap<(String, String), Pos> = HashMap::new();
     for conn in &doc.connections {
         let Some((from, to)) = conn.value.split_once("->") else {
-            d.push(conn.pos, format!("connection `{}` is not of the form `actor.output -> actor.input`", conn.value));
+            d.push(
+                conn.pos,
+                format!(
+                    "connection `{}` is not of the form `actor.output -> actor.input`",
+                    conn.value
+                ),
+            );
             continue;
         };
         let (Some(from), Some(to)) = (endpoint(from), endpoint(to)) else {
-            d.push(conn.pos, format!("connection `{}` is not of the form `actor.output -> actor.input`", conn.value));
+            d.push(
+                conn.pos,
+                format!(
+                    "connection `{}` is not of the form `actor.output -> actor.input`",
+                    conn.value
+                ),
+            );
             continue;
         };
         // The input counts as connected as soon as its own end is valid, so that an error at
@@ -276,28 +394,59 @@ fn wiring(doc: &Doc, registry: &Registry, d: &mut Diags<'_>) -> Vec<Link> {
             .and_then(|k| k.port(to.1))
             .is_some_and(|p| p.direction == Direction::In);
         let to_kind_unknown = kinds.get(to.0).is_some_and(|k| registry.get(k).is_none());
-        if to_is_input || to_kind_unknown {
-            if let Some(first) = sources.insert((to.0.to_owned(), to.1.to_owned()), conn.pos) {
-                d.push(conn.pos, format!("input `{}.{}` is already connected at {first}; an input has one source", to.0, to.1));
-                continue;
-            }
+        if (to_is_input || to_kind_unknown)
+            && let Some(first) = sources.insert((to.0.to_owned(), to.1.to_owned()), conn.pos)
+        {
+            d.push(
+                conn.pos,
+                format!(
+                    "input `{}.{}` is already connected at {first}; an input has one source",
+                    to.0, to.1
+                ),
+            );
+            continue;
         }
-        let ends = [(from, Direction::Out, "output"), (to, Direction::In, "input")];
+        let ends = [
+            (from, Direction::Out, "output"),
+            (to, Direction::In, "input"),
+        ];
         let mut resolved = Vec::new();
         for ((actor, port), direction, what) in ends {
             let Some(kind_name) = kinds.get(actor) else {
-                let hint = nearest(actor, kinds.keys().copied()).map(|n| format!("; did you mean `{n}`?")).unwrap_or_default();
-                d.push(conn.pos, format!("connection `{}`: no actor named `{actor}`{hint}", conn.value.trim()));
+                let hint = nearest(actor, kinds.keys().copied())
+                    .map(|n| format!("; did you mean `{n}`?"))
+                    .unwrap_or_default();
+                d.push(
+                    conn.pos,
+                    format!(
+                        "connection `{}`: no actor named `{actor}`{hint}",
+                        conn.value.trim()
+                    ),
+                );
                 continue;
             };
-            let Some(kind) = registry.get(kind_name) else { continue }; // reported with the actor
+            let Some(kind) = registry.get(kind_name) else {
+                continue;
+            }; // reported with the actor
             match kind.port(port) {
                 Some(p) if p.direction == direction => resolved.push(p),
-                Some(_) => d.push(conn.pos, format!("connection `{}`: `{actor}.{port}` is not an {what}", conn.value.trim())),
+                Some(_) => d.push(
+                    conn.pos,
+                    format!(
+                        "connection `{}`: `{actor}.{port}` is not an {what}",
+                        conn.value.trim()
+                    ),
+                ),
                 None => {
-                    let candidates = kind.ports.iter().filter(|p| p.direction == direction).map(|p| p.name);
+                    let candidates = kind
+                        .ports
+                        .iter()
+                        .filter(|p| p.direction == direction)
+                        .map(|p| p.name);
                     let names: Vec<&str> = candidates.clone().collect();
-                    let hint = nearest(port, candidates).map(|n| format!("; did you mean `{n}`?")).unwrap_or_default();
+                    let hint = nearest(port, candidates)
+                        .map(|n| format!("; did you mean `{n}`?"))
+                        .unwrap_or_default();
                     d.push(
                         conn.pos,
                         format!(
@@ -330,10 +479,22 @@ fn wiring(doc: &Doc, registry: &Registry, d: &mut Diags<'_>) -> Vec<Link> {
         });
     }
     for (name, decl) in &doc.actors.value.0 {
-        let Some(kind) = registry.get(&decl.kind.value) else { continue };
-        for p in kind.ports.iter().filter(|p| p.direction == Direction::In && p.required) {
+        let Some(kind) = registry.get(&decl.kind.value) else {
+            continue;
+        };
+        for p in kind
+            .ports
+            .iter()
+            .filter(|p| p.direction == Direction::In && p.required)
+        {
             if !sources.contains_key(&(name.value.clone(), p.name.to_owned())) {
-                d.push(name.pos, format!("input `{}.{}` ({}) is required but not connected", name.value, p.name, p.type_name));
+                d.push(
+                    name.pos,
+                    format!(
+                        "input `{}.{}` ({}) is required but not connected",
+                        name.value, p.name, p.type_name
+                    ),
+                );
             }
         }
     }
@@ -346,7 +507,10 @@ fn placement(doc: &Doc, d: &mut Diags<'_>) -> Placement {
     let mut hosts = Vec::new();
     for (name, h) in &doc.hosts.0 {
         if !is_name(&name.value) {
-            d.push(name.pos, format!("host name `{}` is not valid: use {NAME_RULE}", name.value));
+            d.push(
+                name.pos,
+                format!("host name `{}` is not valid: use {NAME_RULE}", name.value),
+            );
         }
         for e in h.listen.iter().chain(&h.connect) {
             if !e.value.contains('/') {
@@ -361,49 +525,104 @@ fn placement(doc: &Doc, d: &mut Diags<'_>) -> Placement {
         });
     }
     let host_names: HashSet<&str> = doc.hosts.0.iter().map(|(n, _)| n.value.as_str()).collect();
-    let actor_names: Vec<&str> = doc.actors.value.0.iter().map(|(n, _)| n.value.as_str()).collect();
+    let actor_names: Vec<&str> = doc
+        .actors
+        .value
+        .0
+        .iter()
+        .map(|(n, _)| n.value.as_str())
+        .collect();
     let mut placed: BTreeMap<String, (String, Pos)> = BTreeMap::new();
     let mut nodes = Vec::new();
     for (name, n) in &doc.nodes.0 {
         if !is_name(&name.value) {
-            d.push(name.pos, format!("node name `{}` is not valid: use {NAME_RULE}", name.value));
+            d.push(
+                name.pos,
+                format!("node name `{}` is not valid: use {NAME_RULE}", name.value),
+            );
         }
         let host = match &n.host {
             Some(h) if !host_names.contains(h.value.as_str()) => {
-                let hint = nearest(&h.value, host_names.iter().copied()).map(|n| format!("; did you mean `{n}`?")).unwrap_or_default();
-                let declared = if host_names.is_empty() { " (no `hosts:` are declared)".to_owned() } else { String::new() };
-                d.push(h.pos, format!("node `{}` is placed on unknown host `{}`{hint}{declared}", name.value, h.value));
+                let hint = nearest(&h.value, host_names.iter().copied())
+                    .map(|n| format!("; did you mean `{n}`?"))
+                    .unwrap_or_default();
+                let declared = if host_names.is_empty() {
+                    " (no `hosts:` are declared)".to_owned()
+                } else {
+                    String::new()
+                };
+                d.push(
+                    h.pos,
+                    format!(
+                        "node `{}` is placed on unknown host `{}`{hint}{declared}",
+                        name.value, h.value
+                    ),
+                );
                 h.value.clone()
             }
             Some(h) => h.value.clone(),
             None if host_names.len() > 1 => {
-                d.push(name.pos, format!("node `{}` needs a `host:` when several hosts are declared", name.value));
+                d.push(
+                    name.pos,
+                    format!(
+                        "node `{}` needs a `host:` when several hosts are declared",
+                        name.value
+                    ),
+                );
                 String::new()
             }
-            None => host_names.iter().next().map_or(DEFAULT_HOST, |h| h).to_owned(),
+            None => host_names
+                .iter()
+                .next()
+                .map_or(DEFAULT_HOST, |h| h)
+                .to_owned(),
         };
         if n.actors.is_empty() {
             d.push(name.pos, format!("node `{}` holds no actors", name.value));
         }
         for a in &n.actors {
             if !actor_names.contains(&a.value.as_str()) {
-                let hint = nearest(&a.value, actor_names.iter().copied()).map(|n| format!("; did you mean `{n}`?")).unwrap_or_default();
-                d.push(a.pos, format!("node `{}` lists unknown actor `{}`{hint}", name.value, a.value));
-            } else if let Some((other, first)) = placed.insert(a.value.clone(), (name.value.clone(), a.pos)) {
-                d.push(a.pos, format!("actor `{}` is placed in two nodes: `{other}` (at {first}) and `{}`", a.value, name.value));
+                let hint = nearest(&a.value, actor_names.iter().copied())
+                    .map(|n| format!("; did you mean `{n}`?"))
+                    .unwrap_or_default();
+                d.push(
+                    a.pos,
+                    format!(
+                        "node `{}` lists unknown actor `{}`{hint}",
+                        name.value, a.value
+                    ),
+                );
+            } else if let Some((other, first)) =
+                placed.insert(a.value.clone(), (name.value.clone(), a.pos))
+            {
+                d.push(
+                    a.pos,
+                    format!(
+                        "actor `{}` is placed in two nodes: `{other}` (at {first}) and `{}`",
+                        a.value, name.value
+                    ),
+                );
             }
         }
         nodes.push(NodeSpec {
             name: name.value.clone(),
             host,
             actors: n.actors.iter().map(|a| a.value.clone()).collect(),
-            restart: n.restart.as_ref().map_or_else(Default::default, |r| r.value),
+            restart: n
+                .restart
+                .as_ref()
+                .map_or_else(Default::default, |r| r.value),
         });
     }
     if doc.nodes.0.is_empty() {
-        let host = hosts.first().map_or(DEFAULT_HOST.to_owned(), |h| h.name.clone());
+        let host = hosts
+            .first()
+            .map_or(DEFAULT_HOST.to_owned(), |h| h.name.clone());
         if hosts.len() > 1 {
-            d.push(doc.actors.pos, "several hosts are declared but no `nodes:` place the actors on them");
+            d.push(
+                doc.actors.pos,
+                "several hosts are declared but no `nodes:` place the actors on them",
+            );
         }
         nodes.push(NodeSpec {
             name: DEFAULT_NODE.to_owned(),
@@ -417,12 +636,23 @@ fn placement(doc: &Doc, d: &mut Diags<'_>) -> Placement {
     } else {
         for (name, _) in &doc.actors.value.0 {
             if !placed.contains_key(&name.value) {
-                d.push(name.pos, format!("actor `{}` is placed in no node; list it under one node's `actors`", name.value));
+                d.push(
+                    name.pos,
+                    format!(
+                        "actor `{}` is placed in no node; list it under one node's `actors`",
+                        name.value
+                    ),
+                );
             }
         }
     }
     if hosts.is_empty() {
-        hosts.push(HostSpec { name: DEFAULT_HOST.to_owned(), listen: vec![], connect: vec![], mode: Default::default() });
+        hosts.push(HostSpec {
+            name: DEFAULT_HOST.to_owned(),
+            listen: vec![],
+            connect: vec![],
+            mode: Default::default(),
+        });
     }
     let placement = placed.into_iter().map(|(a, (n, _))| (a, n)).collect();
     (hosts, nodes, placement)

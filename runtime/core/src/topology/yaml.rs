@@ -158,8 +158,17 @@ fn err(pos: Pos, message: impl Into<String>) -> YamlError {
 }
 
 enum Frame {
-    Seq { pos: Pos, anchor: usize, items: Vec<Node> },
-    Map { pos: Pos, anchor: usize, entries: Vec<(Node, Node)>, key: Option<Node> },
+    Seq {
+        pos: Pos,
+        anchor: usize,
+        items: Vec<Node>,
+    },
+    Map {
+        pos: Pos,
+        anchor: usize,
+        entries: Vec<(Node, Node)>,
+        key: Option<Node>,
+    },
 }
 
 /// Parses one YAML document. `Ok(None)` for a text with no document (empty or only comments).
@@ -173,7 +182,13 @@ pub fn parse(text: &str) -> Result<Option<Node>, YamlError> {
     for event in Parser::new_from_str(text) {
         let (event, span) = event.map_err(|e| {
             let m = e.marker();
-            err(Pos { line: m.line(), col: m.col() + 1 }, format!("YAML syntax error: {}", e.info()))
+            err(
+                Pos {
+                    line: m.line(),
+                    col: m.col() + 1,
+                },
+                format!("YAML syntax error: {}", e.info()),
+            )
         })?;
         let pos = Pos::of(&span);
         let (node, anchor) = match event {
@@ -191,7 +206,10 @@ pub fn parse(text: &str) -> Result<Option<Node>, YamlError> {
                     .ok_or_else(|| err(pos, "alias to an unknown anchor"))?;
                 total += size;
                 if total > MAX_NODES {
-                    return Err(err(pos, format!("document expands to more than {MAX_NODES} nodes (alias bomb?)")));
+                    return Err(err(
+                        pos,
+                        format!("document expands to more than {MAX_NODES} nodes (alias bomb?)"),
+                    ));
                 }
                 let mut node = node.clone();
                 node.pos = pos;
@@ -199,9 +217,21 @@ pub fn parse(text: &str) -> Result<Option<Node>, YamlError> {
             }
             Event::Scalar(text, style, anchor, tag) => {
                 if let Some(tag) = tag {
-                    return Err(err(pos, format!("YAML tags are not supported (found `{}{}`)", tag.handle, tag.suffix)));
+                    return Err(err(
+                        pos,
+                        format!(
+                            "YAML tags are not supported (found `{}{}`)",
+                            tag.handle, tag.suffix
+                        ),
+                    ));
                 }
-                (Node { pos, value: resolve_scalar(text, style) }, anchor)
+                (
+                    Node {
+                        pos,
+                        value: resolve_scalar(text, style),
+                    },
+                    anchor,
+                )
             }
             Event::SequenceStart(anchor, ref tag) | Event::MappingStart(anchor, ref tag) => {
                 if tag.is_some() {
@@ -211,24 +241,53 @@ pub fn parse(text: &str) -> Result<Option<Node>, YamlError> {
                     return Err(err(pos, format!("nesting deeper than {MAX_DEPTH} levels")));
                 }
                 stack.push(if matches!(event, Event::SequenceStart(..)) {
-                    Frame::Seq { pos, anchor, items: Vec::new() }
+                    Frame::Seq {
+                        pos,
+                        anchor,
+                        items: Vec::new(),
+                    }
                 } else {
-                    Frame::Map { pos, anchor, entries: Vec::new(), key: None }
+                    Frame::Map {
+                        pos,
+                        anchor,
+                        entries: Vec::new(),
+                        key: None,
+                    }
                 });
                 continue;
             }
             Event::SequenceEnd => match stack.pop() {
-                Some(Frame::Seq { pos, anchor, items }) => (Node { pos, value: Value::Seq(items) }, anchor),
+                Some(Frame::Seq { pos, anchor, items }) => (
+                    Node {
+                        pos,
+                        value: Value::Seq(items),
+                    },
+                    anchor,
+                ),
                 _ => return Err(err(pos, "unbalanced sequence")),
             },
             Event::MappingEnd => match stack.pop() {
-                Some(Frame::Map { pos, anchor, entries, .. }) => (Node { pos, value: Value::Map(entries) }, anchor),
+                Some(Frame::Map {
+                    pos,
+                    anchor,
+                    entries,
+                    ..
+                }) => (
+                    Node {
+                        pos,
+                        value: Value::Map(entries),
+                    },
+                    anchor,
+                ),
                 _ => return Err(err(pos, "unbalanced mapping")),
             },
         };
         total += 1;
         if total > MAX_NODES {
-            return Err(err(node.pos, format!("document has more than {MAX_NODES} nodes")));
+            return Err(err(
+                node.pos,
+                format!("document has more than {MAX_NODES} nodes"),
+            ));
         }
         if anchor != 0 {
             let size = node.count();
@@ -240,10 +299,23 @@ pub fn parse(text: &str) -> Result<Option<Node>, YamlError> {
             Some(Frame::Map { entries, key, .. }) => match key.take() {
                 None => {
                     if !matches!(node.value, Value::Str(_) | Value::Int(_) | Value::Bool(_)) {
-                        return Err(err(node.pos, format!("mapping keys must be plain scalars, not {}", node.value.describe())));
+                        return Err(err(
+                            node.pos,
+                            format!(
+                                "mapping keys must be plain scalars, not {}",
+                                node.value.describe()
+                            ),
+                        ));
                     }
                     if let Some((first, _)) = entries.iter().find(|(k, _)| k.value == node.value) {
-                        return Err(err(node.pos, format!("duplicate key `{}` (first defined at {})", key_text(&node), first.pos)));
+                        return Err(err(
+                            node.pos,
+                            format!(
+                                "duplicate key `{}` (first defined at {})",
+                                key_text(&node),
+                                first.pos
+                            ),
+                        ));
                     }
                     *key = Some(node);
                 }
@@ -271,7 +343,9 @@ fn resolve_scalar(text: Cow<'_, str>, style: ScalarStyle) -> Value {
         "" | "~" | "null" | "Null" | "NULL" => return Value::Null,
         "true" | "True" | "TRUE" => return Value::Bool(true),
         "false" | "False" | "FALSE" => return Value::Bool(false),
-        ".inf" | ".Inf" | ".INF" | "+.inf" | "+.Inf" | "+.INF" => return Value::Float(f64::INFINITY),
+        ".inf" | ".Inf" | ".INF" | "+.inf" | "+.Inf" | "+.INF" => {
+            return Value::Float(f64::INFINITY);
+        }
         "-.inf" | "-.Inf" | "-.INF" => return Value::Float(f64::NEG_INFINITY),
         ".nan" | ".NaN" | ".NAN" => return Value::Float(f64::NAN),
         _ => {}
@@ -280,7 +354,9 @@ fn resolve_scalar(text: Cow<'_, str>, style: ScalarStyle) -> Value {
     let unsigned = t.strip_prefix(['-', '+']).unwrap_or(t);
     let negative = t.starts_with('-');
     let radix = |digits: &str, r: u32| {
-        i64::from_str_radix(digits, r).ok().map(|v| Value::Int(if negative { -v } else { v }))
+        i64::from_str_radix(digits, r)
+            .ok()
+            .map(|v| Value::Int(if negative { -v } else { v }))
     };
     if let Some(hex) = unsigned.strip_prefix("0x") {
         if let Some(v) = radix(hex, 16) {
@@ -290,13 +366,19 @@ fn resolve_scalar(text: Cow<'_, str>, style: ScalarStyle) -> Value {
         if let Some(v) = radix(oct, 8) {
             return v;
         }
-    } else if !unsigned.is_empty() && unsigned.bytes().all(|b| b.is_ascii_digit()) {
-        if let Ok(v) = t.parse::<i64>() {
-            return Value::Int(v);
-        }
+    } else if !unsigned.is_empty()
+        && unsigned.bytes().all(|b| b.is_ascii_digit())
+        && let Ok(v) = t.parse::<i64>()
+    {
+        return Value::Int(v);
     }
-    let looks_numeric = unsigned.bytes().next().is_some_and(|b| b.is_ascii_digit() || b == b'.')
-        && unsigned.bytes().all(|b| b.is_ascii_digit() || matches!(b, b'.' | b'e' | b'E' | b'-' | b'+'));
+    let looks_numeric = unsigned
+        .bytes()
+        .next()
+        .is_some_and(|b| b.is_ascii_digit() || b == b'.')
+        && unsigned
+            .bytes()
+            .all(|b| b.is_ascii_digit() || matches!(b, b'.' | b'e' | b'E' | b'-' | b'+'));
     if looks_numeric && let Ok(v) = t.parse::<f64>() {
         return Value::Float(v);
     }
@@ -319,8 +401,14 @@ mod tests {
         assert_eq!(n.get("c").map(|n| &n.value), Some(&Value::Bool(true)));
         assert_eq!(n.get("d").map(|n| &n.value), Some(&Value::Null));
         assert_eq!(n.get("e").map(|n| &n.value), Some(&Value::Str("3".into())));
-        assert_eq!(n.get("f").map(|n| &n.value), Some(&Value::Str("hello".into())));
-        assert_eq!(n.get("g").map(|n| &n.value), Some(&Value::Float(f64::INFINITY)));
+        assert_eq!(
+            n.get("f").map(|n| &n.value),
+            Some(&Value::Str("hello".into()))
+        );
+        assert_eq!(
+            n.get("g").map(|n| &n.value),
+            Some(&Value::Float(f64::INFINITY))
+        );
         assert_eq!(n.get("h").map(|n| &n.value), Some(&Value::Int(16)));
         assert_eq!(n.get("i").map(|n| &n.value), Some(&Value::Float(1000.0)));
     }
@@ -330,7 +418,12 @@ mod tests {
         let n = doc("top:\n  inner: 5\n");
         let inner = n.get("top").and_then(|t| t.get("inner")).expect("inner");
         assert_eq!(inner.pos, Pos { line: 2, col: 10 });
-        assert_eq!(n.get("top").and_then(|t| t.key_node("inner")).map(|k| k.pos), Some(Pos { line: 2, col: 3 }));
+        assert_eq!(
+            n.get("top")
+                .and_then(|t| t.key_node("inner"))
+                .map(|k| k.pos),
+            Some(Pos { line: 2, col: 3 })
+        );
     }
 
     #[test]
@@ -364,7 +457,10 @@ mod tests {
     #[test]
     fn aliases_expand_within_budget() {
         let n = doc("base: &b {k: 1}\nother: *b\n");
-        assert_eq!(n.get("other").and_then(|o| o.get("k")).map(|k| &k.value), Some(&Value::Int(1)));
+        assert_eq!(
+            n.get("other").and_then(|o| o.get("k")).map(|k| &k.value),
+            Some(&Value::Int(1))
+        );
     }
 
     #[test]

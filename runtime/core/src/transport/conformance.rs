@@ -23,7 +23,11 @@ pub fn unique_key(check: &str) -> TopicKey {
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.subsec_nanos());
-    TopicKey::new(&format!("conformance-{}-{nanos}-{n}", std::process::id()), check, "out")
+    TopicKey::new(
+        &format!("conformance-{}-{nanos}-{n}", std::process::id()),
+        check,
+        "out",
+    )
 }
 
 fn vector(n: u64) -> Vector3 {
@@ -52,7 +56,9 @@ pub fn recv_within<M>(rx: &mut dyn Receiver<M>) -> Option<M> {
 pub fn queue_keeps_order<T: Transport>(t: &T) {
     let key = unique_key("order");
     let mut tx = t.publisher::<Vector3>(&key).expect("publisher");
-    let mut rx = t.subscriber::<Vector3>(&key, InputMode::Queue(64), None).expect("subscriber");
+    let mut rx = t
+        .subscriber::<Vector3>(&key, InputMode::Queue(64), None)
+        .expect("subscriber");
     for n in 1..=50 {
         tx.send(&vector(n)).expect("send");
     }
@@ -60,14 +66,20 @@ pub fn queue_keeps_order<T: Transport>(t: &T) {
         let got = recv_within(rx.as_mut()).unwrap_or_else(|| panic!("message {n} never arrived"));
         assert_eq!(got.header.seq, n, "queue delivered out of order");
     }
-    assert_eq!(rx.dropped(), 0, "nothing may be dropped below the queue depth");
+    assert_eq!(
+        rx.dropped(),
+        0,
+        "nothing may be dropped below the queue depth"
+    );
 }
 
 /// A latest-value subscriber gets the newest value once, then nothing until a newer one.
 pub fn latest_returns_newest_once<T: Transport>(t: &T) {
     let key = unique_key("latest");
     let mut tx = t.publisher::<Vector3>(&key).expect("publisher");
-    let mut rx = t.subscriber::<Vector3>(&key, InputMode::Latest, None).expect("subscriber");
+    let mut rx = t
+        .subscriber::<Vector3>(&key, InputMode::Latest, None)
+        .expect("subscriber");
     for n in 1..=3 {
         tx.send(&vector(n)).expect("send");
     }
@@ -77,7 +89,11 @@ pub fn latest_returns_newest_once<T: Transport>(t: &T) {
         assert!(got.header.seq > last, "latest value went backwards");
         last = got.header.seq;
     }
-    assert_eq!(rx.try_recv(), None, "a latest value must be returned only once");
+    assert_eq!(
+        rx.try_recv(),
+        None,
+        "a latest value must be returned only once"
+    );
     tx.send(&vector(4)).expect("send");
     assert_eq!(recv_within(rx.as_mut()).map(|m| m.header.seq), Some(4));
     assert_eq!(rx.dropped(), 0, "overwriting a latest value is not a drop");
@@ -87,8 +103,12 @@ pub fn latest_returns_newest_once<T: Transport>(t: &T) {
 pub fn full_queue_drops_oldest<T: Transport>(t: &T) {
     let key = unique_key("full");
     let mut tx = t.publisher::<Vector3>(&key).expect("publisher");
-    let mut rx = t.subscriber::<Vector3>(&key, InputMode::Queue(4), None).expect("subscriber");
-    let mut wait_rx = t.subscriber::<Vector3>(&key, InputMode::Queue(16), None).expect("subscriber");
+    let mut rx = t
+        .subscriber::<Vector3>(&key, InputMode::Queue(4), None)
+        .expect("subscriber");
+    let mut wait_rx = t
+        .subscriber::<Vector3>(&key, InputMode::Queue(16), None)
+        .expect("subscriber");
     for n in 1..=10 {
         tx.send(&vector(n)).expect("send");
     }
@@ -100,8 +120,14 @@ pub fn full_queue_drops_oldest<T: Transport>(t: &T) {
     while rx.dropped() < 6 && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(1));
     }
-    let kept: Vec<u64> = std::iter::from_fn(|| rx.try_recv()).map(|m| m.header.seq).collect();
-    assert_eq!(kept, vec![7, 8, 9, 10], "a full queue must keep the newest messages");
+    let kept: Vec<u64> = std::iter::from_fn(|| rx.try_recv())
+        .map(|m| m.header.seq)
+        .collect();
+    assert_eq!(
+        kept,
+        vec![7, 8, 9, 10],
+        "a full queue must keep the newest messages"
+    );
     assert_eq!(rx.dropped(), 6, "every discarded message must be counted");
 }
 
@@ -110,10 +136,14 @@ pub fn late_latest_joiner_sees_last_value<T: Transport>(t: &T) {
     let key = unique_key("late-latest");
     let mut tx = t.publisher::<Vector3>(&key).expect("publisher");
     // An early subscriber proves the value was delivered before the late one joins.
-    let mut early = t.subscriber::<Vector3>(&key, InputMode::Queue(8), None).expect("subscriber");
+    let mut early = t
+        .subscriber::<Vector3>(&key, InputMode::Queue(8), None)
+        .expect("subscriber");
     tx.send(&vector(5)).expect("send");
     assert_eq!(recv_within(early.as_mut()).map(|m| m.header.seq), Some(5));
-    let mut late = t.subscriber::<Vector3>(&key, InputMode::Latest, None).expect("subscriber");
+    let mut late = t
+        .subscriber::<Vector3>(&key, InputMode::Latest, None)
+        .expect("subscriber");
     assert_eq!(
         recv_within(late.as_mut()).map(|m| m.header.seq),
         Some(5),
@@ -125,10 +155,14 @@ pub fn late_latest_joiner_sees_last_value<T: Transport>(t: &T) {
 pub fn late_queue_joiner_sees_only_new<T: Transport>(t: &T) {
     let key = unique_key("late-queue");
     let mut tx = t.publisher::<Vector3>(&key).expect("publisher");
-    let mut early = t.subscriber::<Vector3>(&key, InputMode::Queue(8), None).expect("subscriber");
+    let mut early = t
+        .subscriber::<Vector3>(&key, InputMode::Queue(8), None)
+        .expect("subscriber");
     tx.send(&vector(1)).expect("send");
     assert_eq!(recv_within(early.as_mut()).map(|m| m.header.seq), Some(1));
-    let mut late = t.subscriber::<Vector3>(&key, InputMode::Queue(8), None).expect("subscriber");
+    let mut late = t
+        .subscriber::<Vector3>(&key, InputMode::Queue(8), None)
+        .expect("subscriber");
     tx.send(&vector(2)).expect("send");
     assert_eq!(
         recv_within(late.as_mut()).map(|m| m.header.seq),
@@ -142,7 +176,10 @@ pub fn fan_out_reaches_every_subscriber<T: Transport>(t: &T) {
     let key = unique_key("fan-out");
     let mut tx = t.publisher::<Vector3>(&key).expect("publisher");
     let mut rxs: Vec<_> = (0..4)
-        .map(|_| t.subscriber::<Vector3>(&key, InputMode::Queue(16), None).expect("subscriber"))
+        .map(|_| {
+            t.subscriber::<Vector3>(&key, InputMode::Queue(16), None)
+                .expect("subscriber")
+        })
         .collect();
     for n in 1..=8 {
         tx.send(&vector(n)).expect("send");
@@ -184,7 +221,8 @@ pub fn publishing_alone_succeeds<T: Transport>(t: &T) {
     let key = unique_key("alone");
     let mut tx = t.publisher::<Vector3>(&key).expect("publisher");
     for n in 1..=100 {
-        tx.send(&vector(n)).expect("publishing without subscribers must succeed");
+        tx.send(&vector(n))
+            .expect("publishing without subscribers must succeed");
     }
 }
 
@@ -202,29 +240,49 @@ pub fn subscribers_are_woken<T: Transport>(t: &T) {
     let wake = Arc::new(CountingWake(AtomicU64::new(0)));
     let mut tx = t.publisher::<Vector3>(&key).expect("publisher");
     let mut rx = t
-        .subscriber::<Vector3>(&key, InputMode::Queue(8), Some(wake.clone() as Arc<dyn Wake>))
+        .subscriber::<Vector3>(
+            &key,
+            InputMode::Queue(8),
+            Some(wake.clone() as Arc<dyn Wake>),
+        )
         .expect("subscriber");
-    assert_eq!(wake.0.load(Ordering::Relaxed), 0, "woken before anything was sent");
+    assert_eq!(
+        wake.0.load(Ordering::Relaxed),
+        0,
+        "woken before anything was sent"
+    );
     tx.send(&vector(1)).expect("send");
     assert_eq!(recv_within(rx.as_mut()).map(|m| m.header.seq), Some(1));
     let deadline = Instant::now() + PATIENCE;
     while wake.0.load(Ordering::Relaxed) == 0 && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(1));
     }
-    assert!(wake.0.load(Ordering::Relaxed) >= 1, "the subscriber was never woken");
+    assert!(
+        wake.0.load(Ordering::Relaxed) >= 1,
+        "the subscriber was never woken"
+    );
 }
 
 /// Blobs of a megabyte arrive whole, in order, in both modes.
 pub fn blobs_arrive_whole<T: Transport>(t: &T) {
     let key = unique_key("blob");
     let mut tx = t.blob_publisher(&key).expect("blob publisher");
-    let mut queue = t.blob_subscriber(&key, InputMode::Queue(4), None).expect("blob subscriber");
-    let mut latest = t.blob_subscriber(&key, InputMode::Latest, None).expect("blob subscriber");
+    let mut queue = t
+        .blob_subscriber(&key, InputMode::Queue(4), None)
+        .expect("blob subscriber");
+    let mut latest = t
+        .blob_subscriber(&key, InputMode::Latest, None)
+        .expect("blob subscriber");
     let payloads: Vec<Vec<u8>> = (0..3u8)
-        .map(|k| (0..1 << 20).map(|i: u32| (i as u8).wrapping_mul(k + 1)).collect())
+        .map(|k| {
+            (0..1 << 20)
+                .map(|i: u32| (i as u8).wrapping_mul(k + 1))
+                .collect()
+        })
         .collect();
     for p in &payloads {
-        tx.send(&Blob::new("test/bytes", p.clone())).expect("send blob");
+        tx.send(&Blob::new("test/bytes", p.clone()))
+            .expect("send blob");
     }
     for p in &payloads {
         let got = recv_within(queue.as_mut()).expect("blob never arrived");
@@ -241,7 +299,10 @@ pub fn blobs_arrive_whole<T: Transport>(t: &T) {
             newest = b;
         }
     }
-    assert!(newest.data[..] == payloads[2][..], "latest blob is not the newest");
+    assert!(
+        newest.data[..] == payloads[2][..],
+        "latest blob is not the newest"
+    );
 }
 
 /// Under a concurrent publisher a queue stays ordered and a latest value is never torn.
@@ -252,7 +313,9 @@ pub fn concurrent_reads_are_whole_and_ordered<T: Transport>(t: &T) {
     let mut queue = t
         .subscriber::<Vector3>(&key, InputMode::Queue(COUNT as usize), None)
         .expect("subscriber");
-    let mut latest = t.subscriber::<Vector3>(&key, InputMode::Latest, None).expect("subscriber");
+    let mut latest = t
+        .subscriber::<Vector3>(&key, InputMode::Latest, None)
+        .expect("subscriber");
     let writer = std::thread::spawn(move || {
         for n in 1..=COUNT {
             tx.send(&vector(n)).expect("send");
@@ -264,12 +327,19 @@ pub fn concurrent_reads_are_whole_and_ordered<T: Transport>(t: &T) {
     let deadline = Instant::now() + PATIENCE * 4;
     while last_queued < COUNT && Instant::now() < deadline {
         if let Some(m) = latest.try_recv() {
-            assert!(m.xyz.iter().all(|&x| x == m.header.seq as f64), "torn read: {m:?}");
+            assert!(
+                m.xyz.iter().all(|&x| x == m.header.seq as f64),
+                "torn read: {m:?}"
+            );
             assert!(m.header.seq > last_latest, "latest value went backwards");
             last_latest = m.header.seq;
         }
         while let Some(m) = queue.try_recv() {
-            assert_eq!(m.header.seq, last_queued + 1, "queue lost or reordered a message");
+            assert_eq!(
+                m.header.seq,
+                last_queued + 1,
+                "queue lost or reordered a message"
+            );
             last_queued = m.header.seq;
         }
     }

@@ -48,7 +48,11 @@ impl InProcess {
         }
     }
 
-    fn topic<T, C>(&self, key: &TopicKey, type_name: &'static str) -> Result<Arc<Topic<T, C>>, TransportError>
+    fn topic<T, C>(
+        &self,
+        key: &TopicKey,
+        type_name: &'static str,
+    ) -> Result<Arc<Topic<T, C>>, TransportError>
     where
         T: Clone + Send + Sync + 'static,
         C: LatestCell<T> + 'static,
@@ -135,7 +139,7 @@ struct SeqLockCell<M> {
 impl<M: Message> LatestCell<M> for SeqLockCell<M> {
     fn new() -> Self {
         const {
-            assert!(std::mem::align_of::<M>() >= 8 && std::mem::size_of::<M>() % 8 == 0);
+            assert!(std::mem::align_of::<M>() >= 8 && std::mem::size_of::<M>().is_multiple_of(8));
         }
         let n = std::mem::size_of::<M>() / 8;
         Self {
@@ -204,7 +208,10 @@ impl LatestCell<Blob> for MutexCell<Blob> {
     }
 
     fn load(&self) -> Option<(u64, Blob)> {
-        self.slot.lock().unwrap_or_else(PoisonError::into_inner).clone()
+        self.slot
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
     }
 
     fn with_bytes(value: &Blob, f: &mut dyn FnMut(&[u8])) {
@@ -253,7 +260,9 @@ impl<T: Clone + Send + Sync + 'static, C: LatestCell<T>> Topic<T, C> {
     fn publish(&self, value: &T) {
         self.latest.store(value);
         if let Some(tap) = &self.tap {
-            C::with_bytes(value, &mut |bytes| tap.published(&self.key, self.type_name, bytes));
+            C::with_bytes(value, &mut |bytes| {
+                tap.published(&self.key, self.type_name, bytes)
+            });
         }
         let subscribers = self.subscribers.load();
         for sub in subscribers.iter() {

@@ -1,0 +1,226 @@
+//! The `runtime` command as a user runs it.
+
+use std::path::PathBuf;
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn runtime(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_runtime"))
+        .args(args)
+        .current_dir(root())
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("run the runtime binary")
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+fn digest(out: &Output) -> String {
+    let stdout = text(&out.stdout);
+    let lines: Vec<&str> = stdout
+        .lines()
+        .filter(|l| l.starts_with("trace digest: "))
+        .collect();
+    assert_eq!(
+        lines.len(),
+        1,
+        "exactly one digest line expected in:\n{stdout}"
+    );
+    lines[0].trim_start_matches("trace digest: ").to_owned()
+}
+
+#[test]
+fn check_succeeds_on_every_topology_file() {
+    let mut files: Vec<_> = std::fs::read_dir(root().join("topology"))
+        .expect("topology/")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().is_some_and(|e| e == "yaml"))
+        .collect();
+    files.sort();
+    assert!(!files.is_empty());
+    for f in files {
+        let out = runtime(&["check", f.to_str().expect("utf-8 path")]);
+        assert!(
+            out.status.success(),
+            "{}:\n{}",
+            f.display(),
+            text(&out.stderr)
+        );
+        let stdout = text(&out.stdout);
+        assert!(
+            stdout.contains("actors:") && stdout.contains("links:") && stdout.contains("is valid"),
+            "{stdout}"
+        );
+    }
+}
+
+#[test]
+fn check_shows_classes_rates_and_transports() {
+    let out = runtime(&["check", "tests/fixtures/valid-placement.yaml"]);
+    assert!(out.status.success());
+    let stdout = text(&out.stdout);
+    assert!(
+        stdout.contains("realtime")
+            && stdout.contains("500 Hz")
+            && stdout.contains("on measurement, setpoint"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("via iceoryx2")
+            && stdout.contains("via zenoh")
+            && stdout.contains("via in-process"),
+        "{stdout}"
+    );
+}
+
+#[test]
+fn check_fails_with_file_line_and_column() {
+    let out = runtime(&["check", "tests/fixtures/invalid-unknown-kind.yaml"]);
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("tests/fixtures/invalid-unknown-kind.yaml:15:11: unknown actor kind `demo.pdi`; did you mean `demo.pid`?"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("nothing was started"), "{stderr}");
+}
+
+#[test]
+fn up_sim_repeats_its_digest_and_another_seed_changes_it() {
+    let args = [
+        "up",
+        "topology/mass_spring.yaml",
+        "--sim",
+        "--duration",
+        "2",
+    ];
+    let a = runtime(&args);
+    let b = runtime(&args);
+    assert!(a.status.success(), "{}", text(&a.stderr));
+    assert_eq!(digest(&a), digest(&b));
+    let c = runtime(&[
+        "up",
+        "topology/mass_spring.yaml",
+        "--sim",
+        "--duration",
+        "2",
+        "--seed",
+        "8",
+    ]);
+    assert_ne!(digest(&a), digest(&c));
+    assert_eq!(digest(&a).len(), 64, "a 256-bit hex digest");
+}
+
+#[test]
+fn bad_arguments_are_refused_clearly() {
+    for (args, needle) in [
+        (
+            &["up", "topology/mass_spring.yaml", "--duration", "-1"][..],
+            "duration must be a finite number",
+        ),
+        (
+            &["up", "topology/mass_spring.yaml", "--duration", "nan"][..],
+            "duration must be a finite number",
+        ),
+        (
+            &["up", "topology/mass_spring.yaml", "--duration", "soon"][..],
+            "is not a number of seconds",
+        ),
+        (
+            &["up", "does/not/exist.yaml"][..],
+            "cannot read does/not/exist.yaml",
+        ),
+        (&["kinds", "demo.pdi"][..], "did you mean `demo.pid`?"),
+        (
+            &["graph", "topology/mass_spring.yaml", "--format", "png"][..],
+            "invalid value 'png'",
+        ),
+    ] {
+        let out = runtime(args);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        assert!(
+            text(&out.stderr).contains(needle),
+            "{args:?}: {}",
+            text(&out.stderr)
+        );
+    }
+}
+
+#[test]
+fn kinds_lists_ports_and_parameters() {
+    let out = runtime(&["kinds"]);
+    assert!(out.status.success());
+    let stdout = text(&out.stdout);
+    for needle in [
+        "demo.pid",
+        "in  setpoint",
+        "rt.Scalar",
+        "out force",
+        "kp",
+        "required",
+        "limit",
+        "default 50.0",
+    ] {
+        assert!(
+            stdout.contains(needle),
+            "`{needle}` missing from:\n{stdout}"
+        );
+    }
+    let one = text(&runtime(&["kinds", "demo.setpoint"]).stdout);
+    assert!(
+        one.contains("demo.setpoint") && !one.contains("demo.pid"),
+        "{one}"
+    );
+}
+
+#[test]
+fn graph_writes_dot_and_mermaid() {
+    let dot = text(&runtime(&["graph", "tests/fixtures/valid-placement.yaml"]).stdout);
+    assert!(
+        dot.starts_with("digraph \"fixture\"")
+            && dot.contains("\"pid\" -> \"plant\"")
+            && dot.contains("style=dashed"),
+        "{dot}"
+    );
+    let mermaid =
+        text(&runtime(&["graph", "topology/mass_spring.yaml", "--format", "mermaid"]).stdout);
+    assert!(
+        mermaid.starts_with("flowchart LR") && mermaid.contains("pid -->"),
+        "{mermaid}"
+    );
+}
+
+#[test]
+fn ctrl_c_stops_a_wall_clock_run_cleanly() {
+    let child = Command::new(env!("CARGO_BIN_EXE_runtime"))
+        .args(["up", "topology/mass_spring.yaml", "--duration", "600"])
+        .current_dir(root())
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    std::thread::sleep(Duration::from_millis(800));
+    let started = Instant::now();
+    // SAFETY: sending SIGINT to our own child process.
+    let rc = unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    assert_eq!(rc, 0);
+    let out = child.wait_with_output().expect("wait");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        started.elapsed() < Duration::from_secs(30),
+        "took {:?} to stop",
+        started.elapsed()
+    );
+    let stdout = text(&out.stdout);
+    assert!(
+        stdout.contains("(Interrupted)") && stdout.contains("pid"),
+        "{stdout}"
+    );
+}
