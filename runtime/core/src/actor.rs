@@ -15,6 +15,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::de::DeserializeOwned;
 
 use crate::clock::{Clock, Time};
+use crate::metrics::Metrics;
 use crate::port::{BuildError, PortSpec, Ports};
 use crate::transport::TransportError;
 
@@ -160,6 +161,7 @@ impl<A: Actor> DynActor for A {
 pub struct RunControl {
     stop: AtomicBool,
     episode: AtomicU64,
+    metrics: Metrics,
 }
 
 impl RunControl {
@@ -178,6 +180,10 @@ impl RunControl {
     /// The current episode number (0 until the first reset).
     pub fn episode(&self) -> u64 {
         self.episode.load(Ordering::Acquire)
+    }
+    /// The run's wall-clock measurements.
+    pub fn metrics(&self) -> &Metrics {
+        &self.metrics
     }
 }
 
@@ -257,6 +263,10 @@ impl Context {
     /// The current episode number.
     pub fn episode(&self) -> u64 {
         self.control.episode()
+    }
+    /// The run's wall-clock measurements, for reports only (see [`crate::metrics`]).
+    pub fn metrics(&self) -> &Metrics {
+        self.control.metrics()
     }
     pub(crate) fn count_tick(&mut self) {
         self.ticks += 1;

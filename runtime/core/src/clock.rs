@@ -81,6 +81,14 @@ impl Clock {
         }
     }
 
+    /// The instant the run started (wall clock; for a simulated clock, the current instant).
+    pub(crate) fn start_instant(&self) -> Instant {
+        match self {
+            Clock::Wall { start } => *start,
+            Clock::Sim(_) => Instant::now(),
+        }
+    }
+
     /// Whether this is simulated time.
     pub fn is_sim(&self) -> bool {
         matches!(self, Clock::Sim(_))

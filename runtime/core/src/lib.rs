@@ -9,6 +9,7 @@
 //! - [`topology`]: topology files — YAML with positions, validation in layers.
 //! - [`exec`]: the deterministic and the wall-clock executors.
 //! - [`clock`], [`trace`]: time as actors see it; the trace digest of deterministic runs.
+//! - [`metrics`]: wall-clock measurements for reports, kept out of messages.
 //! - [`graph`]: a topology as Graphviz DOT or Mermaid.
 
 // Lets `message!` name this crate as `runtime_core` both here and downstream.
@@ -19,6 +20,7 @@ pub mod clock;
 pub mod exec;
 pub mod graph;
 pub mod message;
+pub mod metrics;
 pub mod port;
 pub mod registry;
 pub mod topology;

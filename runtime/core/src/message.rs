@@ -228,6 +228,8 @@ pub enum CommandMode {
     Position = 1,
     /// Forces or torques.
     Effort = 2,
+    /// A Cartesian velocity, in a frame the system documents.
+    Cartesian = 3,
 }
 
 crate::message! {

@@ -139,6 +139,8 @@ pub struct RunReport {
     pub digest: Option<String>,
     /// Messages published (deterministic mode only).
     pub messages: u64,
+    /// Wall-clock measurements the actors recorded.
+    pub metrics: std::collections::BTreeMap<String, crate::metrics::Summary>,
 }
 
 impl fmt::Display for RunReport {

@@ -3,7 +3,8 @@
 //! Events are `(time, sequence)`-ordered: the sequence number breaks ties in the order events
 //! were scheduled, so the run never depends on hash order, thread timing or machine speed.
 //!
-//! - A periodic actor has a `Tick` event every period, starting at time zero, in file order.
+//! - A periodic actor has a `Tick` event every period, starting at its `offset_ms` (default
+//!   zero); ties between actors go in file order.
 //! - A message published to an `on:` input wakes its actor: a `Trigger` event is scheduled at
 //!   the current time, after everything already scheduled for it. Several wakes before the
 //!   trigger runs coalesce into one tick (the actor drains its inputs), as on the wall clock.
@@ -102,8 +103,8 @@ pub fn run(
     let (mut busy, mut rerun, mut trigger_pending) =
         (vec![false; n], vec![false; n], vec![false; n]);
     for (i, a) in actors.iter().enumerate() {
-        if matches!(a.spec.trigger, Trigger::Rate { .. }) {
-            schedule(&mut queue, Time::ZERO, i, Event::Tick);
+        if let Trigger::Rate { offset, .. } = a.spec.trigger {
+            schedule(&mut queue, Time::ZERO.after(offset), i, Event::Tick);
         }
     }
     // Messages published by start hooks wake their subscribers at time zero.
@@ -206,5 +207,6 @@ pub fn run(
         actors: actors.into_iter().map(|a| a.stats).collect(),
         digest: Some(digest.hex()),
         messages: digest.messages(),
+        metrics: control.metrics().all(),
     })
 }

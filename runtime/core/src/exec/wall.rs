@@ -182,6 +182,7 @@ pub fn run(
         actors: finished.into_iter().map(|(_, i)| i.stats).collect(),
         digest: None,
         messages: 0,
+        metrics: control.metrics().all(),
     })
 }
 
@@ -201,9 +202,10 @@ fn thread_loop(
         apply_realtime_settings(&inst.spec.name, inst.spec.priority, inst.spec.cpu);
     }
     match (&inst.spec.trigger, wake) {
-        (Trigger::Rate { period, .. }, _) => {
+        (Trigger::Rate { period, offset, .. }, _) => {
             let period = *period;
-            let mut deadline = Instant::now();
+            let mut deadline = inst.ctx.clock().start_instant() + *offset;
+            sleep_until(deadline, &control);
             while !control.stop_requested() {
                 if !timed_tick(&mut inst) {
                     break;
@@ -253,8 +255,9 @@ async fn async_loop(
     control: Arc<RunControl>,
 ) -> Option<Instance> {
     let mut interval = match inst.spec.trigger {
-        Trigger::Rate { period, .. } => {
-            let mut i = tokio::time::interval(period);
+        Trigger::Rate { period, offset, .. } => {
+            let start = tokio::time::Instant::from_std(inst.ctx.clock().start_instant() + offset);
+            let mut i = tokio::time::interval_at(start, period);
             i.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
             Some(i)
         }

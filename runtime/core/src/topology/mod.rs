@@ -87,6 +87,8 @@ pub enum Trigger {
         hz: f64,
         /// 1 / hz, rounded to nanoseconds.
         period: Duration,
+        /// Time of the first tick (a phase within the period).
+        offset: Duration,
     },
     /// When a message arrives on one of these inputs.
     On(Vec<String>),

@@ -98,6 +98,8 @@ pub(crate) struct ActorDecl {
     #[serde(default)]
     pub rate_hz: Option<Spanned<f64>>,
     #[serde(default)]
+    pub offset_ms: Option<Spanned<f64>>,
+    #[serde(default)]
     pub on: Option<Spanned<OneOrMany>>,
     #[serde(default)]
     pub compute_time_ms: Option<Spanned<f64>>,

@@ -278,12 +278,34 @@ fn actor_spec(
                 );
                 return None;
             }
-            Trigger::Rate {
-                hz: rate.value,
-                period: Duration::from_nanos((1e9 / rate.value).round() as u64),
-            }
+            let period = Duration::from_nanos((1e9 / rate.value).round() as u64);
+            let offset = match &decl.offset_ms {
+                None => Duration::ZERO,
+                Some(o)
+                    if o.value.is_finite()
+                        && o.value >= 0.0
+                        && o.value * 1e6 < period.as_nanos() as f64 =>
+                {
+                    Duration::from_secs_f64(o.value / 1000.0)
+                }
+                Some(o) => {
+                    d.push(
+                        o.pos,
+                        format!(
+                            "`offset_ms` must be >= 0 and less than the period ({} ms), found {}",
+                            period.as_secs_f64() * 1e3,
+                            o.value
+                        ),
+                    );
+                    Duration::ZERO
+                }
+            };
+            Trigger::Rate { hz: rate.value, period, offset }
         }
         (None, Some(on)) => {
+            if let Some(o) = &decl.offset_ms {
+                d.push(o.pos, "`offset_ms` applies to periodic actors (`rate_hz`) only");
+            }
             if on.value.0.is_empty() {
                 d.push(on.pos, "`on` is empty; name at least one input port");
             }
