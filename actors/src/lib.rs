@@ -3,10 +3,12 @@
 //! Map of the crate:
 //! - [`demo`]: a mass–spring–damper plant under PID control; the generic system the runtime's
 //!   own tests and benches use, independent of any paper.
+//! - [`h2arm`]: the H₂Arm reaching study (BSP teacher, GRU behavioural cloning).
 //!
 //! [`registry`] returns every kind, as `runtime kinds` lists them.
 
 pub mod demo;
+pub mod h2arm;
 
 use runtime_core::Registry;
 
@@ -14,5 +16,6 @@ use runtime_core::Registry;
 pub fn registry() -> Registry {
     let mut r = Registry::new();
     demo::register(&mut r);
+    h2arm::register(&mut r);
     r
 }
