@@ -1,6 +1,7 @@
 //! H₂Arm: a low-cost tendon-driven arm with a wrist camera, taught by belief-space planning and
 //! cloned into GRU policies (Bonsignorio et al., `../shared/papers/h2arm-dl-bsp.txt`).
 
+pub mod bsp;
 pub mod camera;
 pub mod ekf;
 pub mod kinematics;
@@ -17,5 +18,7 @@ pub fn register(r: &mut Registry) {
     r.register::<plant::Plant>("h2arm.plant", "tendon-driven 4-DOF arm with slack, dead zone and non-repeatable gain")
         .register::<camera::Camera>("h2arm.camera", "wrist camera: blob position with estimation error and Pierson–Moskowitz noise")
         .register::<ekf::Estimator>("h2arm.ekf", "EKF over the blob error, predicted by dead reckoning")
-        .register::<llc::LowLevelControl>("h2arm.llc", "low-level control: IK, motor model, saturation, watchdog");
+        .register::<llc::LowLevelControl>("h2arm.llc", "low-level control: IK, motor model, saturation, watchdog")
+        .register::<bsp::planner::Planner>("bsp.planner", "belief-space planner (direct transcription), async")
+        .register::<bsp::tracker::Tracker>("bsp.tracker", "follows the BSP plan with LQR, requests replans past ξ₁/ξ₂");
 }
