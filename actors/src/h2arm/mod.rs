@@ -4,6 +4,7 @@
 pub mod bsp;
 pub mod camera;
 pub mod ekf;
+pub mod gru;
 pub mod kinematics;
 pub mod llc;
 pub mod msgs;
