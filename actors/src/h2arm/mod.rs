@@ -1,6 +1,7 @@
 //! H₂Arm: a low-cost tendon-driven arm with a wrist camera, taught by belief-space planning and
 //! cloned into GRU policies (Bonsignorio et al., `../shared/papers/h2arm-dl-bsp.txt`).
 
+pub mod bc;
 pub mod bsp;
 pub mod camera;
 pub mod ekf;
