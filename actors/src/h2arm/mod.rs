@@ -11,7 +11,9 @@ pub mod llc;
 pub mod msgs;
 pub mod noise;
 pub mod plant;
+pub mod policy;
 pub mod task;
+pub mod trainer;
 
 use runtime_core::Registry;
 

@@ -1,0 +1,194 @@
+//! The trainer actor: records the teacher's trajectories and clones them into every policy model.
+//!
+//! **Recording.** At each step of an episode the setup marks for recording (teacher driving),
+//! it pairs the step's observation `e(t)` with the teacher's η*(t) and the motor speeds u*(t) the
+//! LLC made of it. Steps where the teacher held still (no plan yet) or the blob was not seen are
+//! skipped. A trajectory is kept only if the study reports its episode as a success.
+//!
+//! **Training** runs when the study bumps `train_request`: every model is fitted
+//! ([`bc::train`]), saved as safetensors under `out_dir` (if set) and published as a weights
+//! blob to the policy. In deterministic mode its duration is modelled as
+//! `samples × epochs × models × cost_per_sample_us`; the weights are deterministic too (seeded
+//! initialisation and shuffling).
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use runtime_core::message::{Blob, Command, CommandMode, EpisodeEvent, EpisodePhase};
+use runtime_core::{Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports, Time};
+use serde::Deserialize;
+
+use super::bc::{self, Step, TrainConfig};
+use super::gru::ModelSpec;
+use super::kinematics::MOTORS;
+use super::msgs::{BlobObservation, EpisodeSetup, Phase};
+use super::policy::check_models;
+use super::task::{STEP_S, error_of};
+
+/// Parameters of [`Trainer`].
+#[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TrainerParams {
+    /// The models to train (the policy's list).
+    pub models: Vec<ModelSpec>,
+    /// Training settings.
+    #[serde(default)]
+    pub training: TrainConfig,
+    /// Where to save the weights (`<out_dir>/<model>.safetensors`); none: not saved.
+    #[serde(default)]
+    pub out_dir: Option<PathBuf>,
+    /// Simulated cost of one sample in one epoch, µs (deterministic mode).
+    #[serde(default = "default_cost")]
+    pub cost_per_sample_us: f64,
+}
+
+fn default_cost() -> f64 {
+    200.0
+}
+
+impl Params for TrainerParams {
+    fn validate(&self) -> Result<(), ParamError> {
+        check_models(&self.models)?;
+        let t = &self.training;
+        if t.epochs == 0 || t.batch_size == 0 {
+            return Err(ParamError::new("training", "epochs and batch_size must be at least 1"));
+        }
+        ParamError::positive("training.learning_rate", t.learning_rate)?;
+        if !(0.0 < t.validation_fraction && t.validation_fraction < 0.5) {
+            return Err(ParamError::new("training.validation_fraction", "expected a fraction in (0, 0.5)"));
+        }
+        ParamError::non_negative("cost_per_sample_us", self.cost_per_sample_us)
+    }
+}
+
+/// The behavioural-cloning trainer; see the module docs.
+pub struct Trainer {
+    p: TrainerParams,
+    observation: Input<BlobObservation>,
+    teacher: Input<Command>,
+    motors: Input<Command>,
+    setup: Input<EpisodeSetup>,
+    events: Input<EpisodeEvent>,
+    weights: Output<Blob>,
+    recording: BTreeMap<u64, Vec<Step>>,
+    /// Successful trajectories kept for training.
+    pub trajectories: Vec<Vec<Step>>,
+    last_obs: Option<Time>,
+    trained_request: u64,
+    version: u64,
+    busy: Duration,
+}
+
+impl Trainer {
+    fn record(&mut self, setup: &EpisodeSetup) {
+        let Some(obs) = self.observation.latest().copied() else { return };
+        if self.last_obs == Some(Time(obs.header.stamp_ns)) || obs.visible != 1 {
+            return;
+        }
+        let (Some(teacher), Some(motors)) = (self.teacher.latest().copied(), self.motors.latest().copied()) else { return };
+        let step_ns = (STEP_S * 1e9) as u64;
+        let this_step = |c: &Command| c.header.stamp_ns >= obs.header.stamp_ns && c.header.stamp_ns < obs.header.stamp_ns + step_ns;
+        if !this_step(&teacher) || !this_step(&motors) || motors.header.stamp_ns < teacher.header.stamp_ns {
+            return;
+        }
+        let (eta, u) = (teacher.as_slice(), motors.as_slice());
+        if teacher.mode != CommandMode::Cartesian as u32 || eta.len() != 3 || u.len() != MOTORS {
+            return;
+        }
+        if eta.iter().all(|v| *v == 0.0) || !eta.iter().chain(u).chain(&obs.r).all(|v| v.is_finite()) {
+            return; // the teacher was holding still, or something is broken
+        }
+        self.last_obs = Some(Time(obs.header.stamp_ns));
+        let mut step = Step { error: error_of(&obs.r), eta: [eta[0], eta[1], eta[2]], motors: [0.0; MOTORS] };
+        step.motors.copy_from_slice(u);
+        self.recording.entry(setup.episode).or_default().push(step);
+    }
+
+    fn train_all(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
+        self.version += 1;
+        let samples: usize = self.trajectories.iter().map(Vec::len).sum();
+        tracing::info!(trajectories = self.trajectories.len(), samples, "training {} models", self.p.models.len());
+        for spec in self.p.models.clone() {
+            let epochs = self.p.training.epochs;
+            let name = spec.name.clone();
+            let (net, report) = bc::train(&spec, &self.trajectories, &self.p.training, ctx.rng(), |epoch, loss, val| {
+                if epoch == 1 || epoch % 10 == 0 || epoch == epochs {
+                    tracing::info!(model = %name, "epoch {epoch}/{epochs}: loss {loss:.4}, validation {val:.4}");
+                }
+            })
+            .map_err(|e| ActorError::Source(Box::new(e)))?;
+            tracing::info!(model = %spec.name, "trained: loss {:.4} → {:.4}, best validation {:.4} at epoch {}", report.loss.0, report.loss.1, report.best.0, report.best.1);
+            let bytes = net
+                .weights(self.version)
+                .map_err(|e| ActorError::Source(Box::new(e)))?
+                .to_safetensors(&spec)
+                .map_err(|e| ActorError::Source(Box::new(e)))?;
+            if let Some(dir) = &self.p.out_dir {
+                let path = dir.join(format!("{}.safetensors", spec.name));
+                let written = std::fs::create_dir_all(dir).and_then(|()| std::fs::write(&path, &bytes));
+                match written {
+                    Ok(()) => tracing::info!("saved {}", path.display()),
+                    Err(e) => tracing::warn!("could not save {}: {e}", path.display()),
+                }
+            }
+            self.weights.publish(Blob::new("safetensors", bytes))?;
+        }
+        let micros = samples as f64 * self.p.training.epochs as f64 * self.p.models.len() as f64 * self.p.cost_per_sample_us;
+        self.busy = Duration::from_secs_f64(micros * 1e-6);
+        Ok(())
+    }
+}
+
+impl Actor for Trainer {
+    type Params = TrainerParams;
+    const PORTS: &'static [PortSpec] = &[
+        PortSpec::latest::<BlobObservation>("observation", "camera measurements"),
+        PortSpec::latest::<Command>("teacher", "the teacher's η*"),
+        PortSpec::latest::<Command>("motors", "the LLC's motor speeds u*"),
+        PortSpec::latest::<EpisodeSetup>("setup", "what to record, when to train"),
+        PortSpec::queue::<EpisodeEvent>("episodes", 64, "episode outcomes from the study"),
+        PortSpec::blob_output("weights", "trained weights, safetensors"),
+    ];
+
+    fn build(p: TrainerParams, ports: &mut Ports) -> Result<Self, BuildError> {
+        Ok(Self {
+            observation: ports.input("observation")?,
+            teacher: ports.input("teacher")?,
+            motors: ports.input("motors")?,
+            setup: ports.input("setup")?,
+            events: ports.input("episodes")?,
+            weights: ports.blob_output("weights")?,
+            recording: BTreeMap::new(),
+            trajectories: Vec::new(),
+            last_obs: None,
+            trained_request: 0,
+            version: 0,
+            busy: Duration::ZERO,
+            p,
+        })
+    }
+
+    fn tick(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
+        self.busy = Duration::ZERO;
+        while let Some(ev) = self.events.recv() {
+            let Some(steps) = self.recording.remove(&ev.episode) else { continue };
+            if ev.phase == EpisodePhase::Succeeded as u32 && !steps.is_empty() {
+                self.trajectories.push(steps);
+            }
+        }
+        let Some(setup) = self.setup.latest().copied() else { return Ok(()) };
+        if setup.record == 1 && setup.controller == 0 && Phase::from_u64(setup.phase) == Some(Phase::Collect) {
+            self.record(&setup);
+        }
+        if setup.train_request > self.trained_request {
+            self.trained_request = setup.train_request;
+            self.train_all(ctx)?;
+        }
+        Ok(())
+    }
+
+    fn compute_time(&self) -> Option<Duration> {
+        Some(self.busy)
+    }
+}
