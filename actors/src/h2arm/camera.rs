@@ -23,7 +23,7 @@ use super::task::{BLOB_RADIUS, HALF_FOV_TAN};
 pub fn measurement_sigma(r: &[f64; 3], visible: f64) -> [f64; 3] {
     let depth = r[2].max(0.0);
     let inflate = 1.0 / visible.clamp(0.05, 1.0).sqrt();
-    [(0.002 + 0.01 * depth) * inflate, (0.002 + 0.01 * depth) * inflate, (0.004 + 0.04 * depth) * inflate]
+    [(0.002 + 0.01 * depth) * inflate, (0.002 + 0.01 * depth) * inflate, (0.003 + 0.025 * depth) * inflate]
 }
 
 /// Fraction of the blob at `r` inside the image (product of the two axes' overlap).

@@ -208,10 +208,10 @@ impl Actor for Estimator {
     }
 
     fn reset(&mut self, _ctx: &mut Context) {
+        // Inputs are not drained: the reset runs before the next tick, whose observation is
+        // already the new episode's.
         self.filter = None;
         self.last_joints = HOME;
-        self.observation.clear();
-        self.joints.clear();
     }
 }
 

@@ -9,9 +9,9 @@
 /// Height of the shoulder above the base, m.
 pub const SHOULDER_HEIGHT: f64 = 0.10;
 /// Upper arm length, m.
-pub const UPPER_ARM: f64 = 0.16;
+pub const UPPER_ARM: f64 = 0.18;
 /// Forearm length (camera at its tip with `q4 = 0`), m.
-pub const FOREARM: f64 = 0.12;
+pub const FOREARM: f64 = 0.14;
 /// Joint limits `[min, max]`.
 pub const JOINT_LIMITS: [[f64; 2]; 4] = [[-1.6, 1.6], [-0.4, 1.3], [-2.2, 0.4], [0.0, 0.10]];
 /// Number of motors: two per rotational joint, one for the prismatic joint.
@@ -19,7 +19,7 @@ pub const MOTORS: usize = 7;
 /// Joint speed per unit of antagonistic motor speed (pulley radius / joint radius).
 pub const TENDON_RATIO: f64 = 1.0 / 3.0;
 /// Prismatic speed per unit of motor speed (lead screw), m/rad.
-pub const SCREW_LEAD: f64 = 0.005;
+pub const SCREW_LEAD: f64 = 0.02;
 /// Largest motor speed, rad/s.
 pub const MOTOR_MAX: f64 = 6.0;
 
@@ -111,25 +111,39 @@ pub fn solve3(a: &[[f64; 3]; 3], b: &V3) -> Option<V3> {
 }
 
 /// Joint velocities that move the blob's image position at `r_dot`: damped least squares
-/// `q̇ = Jᵀ (J Jᵀ + λ² I)⁻¹ ṙ`, with joint weights that favour the rotational joints.
+/// `q̇ = W Jᵀ (J W Jᵀ + λ² I)⁻¹ ṙ`. A joint at (or within `LIMIT_MARGIN` of) a limit that the
+/// solution would push further is taken out (`W_kk = 0`) and the solve repeated.
 pub fn inverse_kinematics(q: &[f64; 4], r: &V3, r_dot: &V3, damping: f64) -> [f64; 4] {
     let j = image_jacobian(q, r);
-    // Weighted: q̇ = W Jᵀ (J W Jᵀ + λ²I)⁻¹ ṙ with W = diag(w).
-    let w = [1.0, 1.0, 1.0, 0.05];
-    let mut a = [[0.0; 3]; 3];
-    for r1 in 0..3 {
-        for r2 in 0..3 {
-            a[r1][r2] = (0..4).map(|k| j[r1][k] * w[k] * j[r2][k]).sum::<f64>();
-        }
-        a[r1][r1] += damping * damping;
-    }
-    let Some(y) = solve3(&a, r_dot) else { return [0.0; 4] };
+    let mut w = [1.0; 4];
     let mut qd = [0.0; 4];
-    for k in 0..4 {
-        qd[k] = w[k] * (0..3).map(|i| j[i][k] * y[i]).sum::<f64>();
+    for _ in 0..4 {
+        let mut a = [[0.0; 3]; 3];
+        for r1 in 0..3 {
+            for r2 in 0..3 {
+                a[r1][r2] = (0..4).map(|k| j[r1][k] * w[k] * j[r2][k]).sum::<f64>();
+            }
+            a[r1][r1] += damping * damping;
+        }
+        let Some(y) = solve3(&a, r_dot) else { return [0.0; 4] };
+        for k in 0..4 {
+            qd[k] = w[k] * (0..3).map(|i| j[i][k] * y[i]).sum::<f64>();
+        }
+        let blocked = (0..4).find(|&k| {
+            w[k] > 0.0
+                && ((qd[k] > 0.0 && q[k] >= JOINT_LIMITS[k][1] - LIMIT_MARGIN[k])
+                    || (qd[k] < 0.0 && q[k] <= JOINT_LIMITS[k][0] + LIMIT_MARGIN[k]))
+        });
+        match blocked {
+            Some(k) => w[k] = 0.0,
+            None => break,
+        }
     }
     qd
 }
+
+/// How close to a limit a joint counts as at it (rad, rad, rad, m).
+pub const LIMIT_MARGIN: [f64; 4] = [0.02, 0.02, 0.02, 0.003];
 
 /// The nominal low-level motor model: antagonistic pairs turn opposite ways at the joint speed
 /// over the tendon ratio; the prismatic motor turns at the joint speed over the screw lead.
@@ -155,7 +169,7 @@ pub fn joint_rates_for_motors(u: &[f64; MOTORS]) -> [f64; 4] {
 }
 
 /// A comfortable starting posture: camera ahead of the base, forearm slightly down.
-pub const HOME: [f64; 4] = [0.0, 0.45, -0.75, 0.04];
+pub const HOME: [f64; 4] = [0.0, 0.9, -1.5, 0.03];
 
 #[cfg(test)]
 mod tests {
@@ -211,6 +225,8 @@ mod tests {
         let r = [0.05, 0.03, 0.2];
         let want = [-0.01, 0.02, -0.03];
         let qd = inverse_kinematics(&HOME, &r, &want, 1e-4);
+        let at_limit = inverse_kinematics(&[0.0, 0.45, -0.75, 0.10], &[0.0, 0.0, 0.3], &[0.0, 0.0, -0.05], 1e-4);
+        assert_eq!(at_limit[3], 0.0, "the prismatic joint at its end is not pushed further");
         let j = image_jacobian(&HOME, &r);
         for i in 0..3 {
             let got: f64 = (0..4).map(|k| j[i][k] * qd[k]).sum();

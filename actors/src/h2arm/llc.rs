@@ -4,6 +4,8 @@
 //! joint speeds by inverse kinematics at the dead-reckoned posture and the latest measurement,
 //! then into motor speeds by the nominal motor model; or motor speeds directly (MDL) — and sends
 //! motor speeds to the arm:
+//! - **dead-zone compensation**: each non-zero motor command is pushed out by the nominal dead
+//!   zone (`sign(u)·(|u| + dead_zone)`), the inverse of the motors' dead band;
 //! - **saturation**: the motor vector is scaled down as a whole so no motor exceeds
 //!   `motor_max` (the direction of motion is kept);
 //! - **watchdog**: when the active controller's last command is older than `watchdog_ms`, the
@@ -32,6 +34,9 @@ pub struct LlcParams {
     /// Damping of the inverse kinematics' least squares.
     #[serde(default = "d::damping")]
     pub ik_damping: f64,
+    /// The motors' nominal dead band, compensated, rad/s.
+    #[serde(default = "d::dead_zone")]
+    pub dead_zone: f64,
 }
 
 mod d {
@@ -44,13 +49,17 @@ mod d {
     pub fn damping() -> f64 {
         0.01
     }
+    pub fn dead_zone() -> f64 {
+        0.15
+    }
 }
 
 impl Params for LlcParams {
     fn validate(&self) -> Result<(), ParamError> {
         ParamError::positive("watchdog_ms", self.watchdog_ms)?;
         ParamError::positive("motor_max", self.motor_max)?;
-        ParamError::non_negative("ik_damping", self.ik_damping)
+        ParamError::non_negative("ik_damping", self.ik_damping)?;
+        ParamError::non_negative("dead_zone", self.dead_zone)
     }
 }
 
@@ -180,7 +189,13 @@ impl Actor for LowLevelControl {
             }
         }
         self.last_tick = Some(now);
-        self.motors.publish(Command::new(CommandMode::Velocity, &u))?;
+        let mut sent = u;
+        for v in &mut sent {
+            if v.abs() > 1e-9 {
+                *v = v.signum() * (v.abs() + self.p.dead_zone).min(self.p.motor_max + self.p.dead_zone);
+            }
+        }
+        self.motors.publish(Command::new(CommandMode::Velocity, &sent))?;
         self.joints.publish(Vector::from_slice(&self.q_est))?;
         Ok(())
     }

@@ -12,6 +12,8 @@ pub mod msgs;
 pub mod noise;
 pub mod plant;
 pub mod policy;
+pub mod report;
+pub mod study;
 pub mod task;
 pub mod trainer;
 
@@ -24,5 +26,8 @@ pub fn register(r: &mut Registry) {
         .register::<ekf::Estimator>("h2arm.ekf", "EKF over the blob error, predicted by dead reckoning")
         .register::<llc::LowLevelControl>("h2arm.llc", "low-level control: IK, motor model, saturation, watchdog")
         .register::<bsp::planner::Planner>("bsp.planner", "belief-space planner (direct transcription), async")
-        .register::<bsp::tracker::Tracker>("bsp.tracker", "follows the BSP plan with LQR, requests replans past ξ₁/ξ₂");
+        .register::<bsp::tracker::Tracker>("bsp.tracker", "follows the BSP plan with LQR, requests replans past ξ₁/ξ₂")
+        .register::<policy::Policy>("gru.policy", "stacked-GRU policy over the regressor of the last l errors")
+        .register::<trainer::Trainer>("bc.trainer", "behavioural cloning of the teacher's trajectories (candle), async")
+        .register::<study::Study>("h2arm.study", "runs the paper's episodes and prints its Table 1");
 }

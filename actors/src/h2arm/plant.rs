@@ -2,7 +2,9 @@
 //!
 //! Per rotational joint `i`, motors `a` and `b` wind a tendon each way. The model keeps a
 //! *drive angle* `p` (where the tendons would put the joint) and the joint angle `q`:
-//! - **dead zone**: a motor commanded below `dead_zone` rad/s does not turn;
+//! - **dead zone**: a motor turns at `sign(u)·max(|u| − dead_zone, 0)`: slow commands do
+//!   nothing, and every command loses `dead_zone` rad/s (the LLC compensates with its nominal
+//!   value);
 //! - **non-repeatable gain**: the drive speed `TENDON_RATIO·(u_a − u_b)/2` is scaled by a random
 //!   gain `1 + σ·N(0,1)` per joint, drawn anew every `gain_period_s`;
 //! - **direction-dependent stiffness**: the drive is softer (`stiffness_down`) when a pitch
@@ -146,7 +148,7 @@ impl Plant {
     }
 
     fn step(&mut self, u: &[f64; MOTORS], dt: f64) {
-        let dz = |v: f64| if v.abs() < self.p.dead_zone { 0.0 } else { v };
+        let dz = |v: f64| v.signum() * (v.abs() - self.p.dead_zone).max(0.0);
         for i in 0..3 {
             let (ua, ub) = (dz(u[2 * i]), dz(u[2 * i + 1]));
             let mut v = TENDON_RATIO * (ua - ub) / 2.0 * self.gain[i];
@@ -269,6 +271,7 @@ mod tests {
     #[test]
     fn nominal_commands_move_joints_roughly_as_the_model_says() {
         let mut p = plant();
+        p.p.dead_zone = 0.0;
         p.p.slack_min = 0.0;
         p.slack = [0.0; 3];
         p.p.sag_rate = 0.0;
@@ -299,6 +302,7 @@ mod tests {
         assert!((p.q[0] - q0[0]).abs() < 1e-12, "inside the band the joint does not move");
         // A command under the dead zone does nothing at all.
         let tiny = [0.1, -0.1, 0.0, 0.0, 0.0, 0.0, 0.1];
+        assert!(tiny.iter().all(|u: &f64| u.abs() < p.p.dead_zone));
         let drive = p.drive;
         p.step(&tiny, 1.0);
         assert_eq!(p.drive, drive);

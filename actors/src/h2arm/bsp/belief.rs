@@ -58,10 +58,10 @@ pub struct PlannerConfig {
 
 mod d {
     pub fn horizon() -> usize {
-        6
+        8
     }
     pub fn step_max() -> f64 {
-        0.05
+        0.03
     }
     pub fn c_u() -> f64 {
         1.0

@@ -130,10 +130,6 @@ impl Actor for Planner {
         Ok(())
     }
 
-    fn reset(&mut self, _ctx: &mut Context) {
-        self.request.clear();
-    }
-
     fn compute_time(&self) -> Option<Duration> {
         let ms = self.p.base_ms + self.last_iterations as f64 * self.p.per_iteration_ms;
         Some(Duration::from_secs_f64(ms / 1000.0))

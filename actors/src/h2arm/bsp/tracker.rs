@@ -55,7 +55,7 @@ mod d {
         0.5
     }
     pub fn eta_max() -> f64 {
-        0.15
+        0.075
     }
     pub fn retry() -> f64 {
         3.0
