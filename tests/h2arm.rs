@@ -1,35 +1,206 @@
 //! The H₂Arm system end to end, in deterministic mode.
 
+use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
-use actors::h2arm::msgs::BlobObservation;
-use runtime_core::exec::{RunOptions, sim};
-use runtime_core::message::{Belief, Command, Vector, Vector3};
+use actors::h2arm::gru::{GruInference, ModelSpec, OutputKind, Weights};
+use actors::h2arm::msgs::{BlobObservation, EpisodeSetup, Phase};
+use actors::h2arm::task::error_of;
+use runtime_core::exec::{RunOptions, RunReport, StopReason, sim};
+use runtime_core::message::{Command, EpisodeEvent, EpisodePhase};
 use system_tests::{Probe, load};
 
-#[test]
-#[ignore = "debug aid"]
-fn debug_one_episode() {
-    let t = load("topology/h2arm_quick.yaml");
+fn run(file: &str, secs: u64) -> (RunReport, Arc<Probe>) {
+    let t = load(file);
     let probe = Probe::new();
-    let options = RunOptions { taps: vec![probe.clone()], ..RunOptions::for_duration(Duration::from_secs(40)) };
-    sim::run(&t, &actors::registry(), &options).expect("run");
-    let obs = probe.messages::<BlobObservation>("camera", "observation");
-    let truth = probe.messages::<Vector3>("arm", "blob");
-    let beliefs = probe.messages::<Belief>("ekf", "belief");
-    let cmds = probe.messages::<Command>("tracker", "command");
-    let joints = probe.messages::<Vector>("arm", "joints");
-    let est = probe.messages::<Vector>("llc", "joints");
-    for (i, o) in obs.iter().enumerate().take(60) {
-        let t_ns = o.header.stamp_ns;
-        let tr = truth.iter().rev().find(|m| m.header.stamp_ns <= t_ns).map(|m| m.xyz).unwrap_or_default();
-        let b = beliefs.iter().rev().find(|m| m.header.stamp_ns <= t_ns + 1).map(|m| [m.mean[0], m.mean[1], m.mean[2]]).unwrap_or_default();
-        let c = cmds.iter().find(|m| m.header.stamp_ns > t_ns && m.header.stamp_ns < t_ns + 5_000_000).map(|m| m.as_slice().to_vec()).unwrap_or_default();
-        let j = joints.iter().rev().find(|m| m.header.stamp_ns <= t_ns).map(|m| m.as_slice().to_vec()).unwrap_or_default();
-        let je = est.iter().rev().find(|m| m.header.stamp_ns <= t_ns).map(|m| m.as_slice().to_vec()).unwrap_or_default();
-        println!("{i:3} t={:.1} vis={} r={:?} truth={:?} belief={:?} eta={:?} q={:?} qest={:?}", t_ns as f64 * 1e-9, o.visible,
-            o.r.map(|v| (v * 1000.0).round() / 1000.0), tr.map(|v| (v * 1000.0).round() / 1000.0), b.map(|v| (v * 1000.0).round() / 1000.0),
-            c.iter().map(|v| (v * 1000.0).round() / 1000.0).collect::<Vec<_>>(), j.iter().map(|v| (v * 100.0).round() / 100.0).collect::<Vec<_>>(),
-            je.iter().map(|v| (v * 100.0).round() / 100.0).collect::<Vec<_>>());
+    let options = RunOptions {
+        taps: vec![probe.clone()],
+        ..RunOptions::for_duration(Duration::from_secs(secs))
+    };
+    let report = sim::run(&t, &actors::registry(), &options).expect("run");
+    (report, probe)
+}
+
+/// Finished episodes: (setup of the episode, outcome).
+fn outcomes(probe: &Probe) -> Vec<(EpisodeSetup, EpisodeEvent)> {
+    let setups = probe.messages::<EpisodeSetup>("study", "setup");
+    probe
+        .messages::<EpisodeEvent>("study", "episode")
+        .into_iter()
+        .filter(|e| e.phase != EpisodePhase::Started as u32)
+        .map(|e| {
+            (
+                *setups
+                    .iter()
+                    .find(|s| s.episode == e.episode)
+                    .expect("setup of the episode"),
+                e,
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn bsp_reaches_the_goal_from_every_corner() {
+    let (report, probe) = run("tests/fixtures/valid-h2arm-bsp.yaml", 2000);
+    assert_eq!(report.stop, StopReason::Requested, "the study ends itself");
+    let done = outcomes(&probe);
+    assert_eq!(done.len(), 16);
+    for corner in 1..=4 {
+        for noise in [0.0, 0.035] {
+            let of: Vec<_> = done
+                .iter()
+                .filter(|(s, _)| s.corner == corner && s.noise_scale == noise)
+                .collect();
+            assert_eq!(of.len(), 2, "Ref{corner}, w={noise}");
+            for (_, e) in of {
+                assert_eq!(
+                    e.phase,
+                    EpisodePhase::Succeeded as u32,
+                    "BSP failed from Ref{corner} with w={noise}: {e:?}"
+                );
+                assert!(e.value < 0.03 && e.steps < 100);
+            }
+        }
     }
+}
+
+struct QuickRun {
+    report: RunReport,
+    probe: Arc<Probe>,
+}
+
+fn quick() -> &'static QuickRun {
+    static RUN: OnceLock<QuickRun> = OnceLock::new();
+    RUN.get_or_init(|| {
+        let (report, probe) = run("topology/h2arm_quick.yaml", 20_000);
+        QuickRun { report, probe }
+    })
+}
+
+#[test]
+fn the_quick_study_succeeds_and_repeats_its_digest() {
+    let first = quick();
+    assert_eq!(
+        first.report.stop,
+        StopReason::Requested,
+        "the study ends itself"
+    );
+    let done = outcomes(&first.probe);
+    let evaluated: Vec<_> = done
+        .iter()
+        .filter(|(s, _)| s.phase == Phase::Evaluate as u64)
+        .collect();
+    assert!(evaluated.len() >= 16, "{} test episodes", evaluated.len());
+    for controller in [1, 2] {
+        let of: Vec<_> = evaluated
+            .iter()
+            .filter(|(s, _)| s.controller == controller)
+            .collect();
+        let ok = of
+            .iter()
+            .filter(|(_, e)| e.phase == EpisodePhase::Succeeded as u32)
+            .count();
+        assert!(
+            ok * 4 >= of.len() * 3,
+            "model {controller}: {ok}/{} test episodes reached the goal",
+            of.len()
+        );
+    }
+    // Bit-for-bit repeatable, training included.
+    let (again, _) = run("topology/h2arm_quick.yaml", 20_000);
+    assert_eq!(first.report.digest, again.digest);
+    assert_eq!(first.report.messages, again.messages);
+}
+
+#[test]
+fn the_cloned_policy_reproduces_the_teachers_actions() {
+    let run = quick();
+    // The CDL weights the trainer published (a blob: "safetensors", NUL, the file).
+    let blob = run
+        .probe
+        .all()
+        .into_iter()
+        .find(|r| {
+            r.actor == "trainer"
+                && r.port == "weights"
+                && r.bytes.starts_with(b"safetensors\0")
+                && {
+                    let data = &r.bytes[12..];
+                    safetensors::SafeTensors::read_metadata(data).is_ok_and(|(_, m)| {
+                        m.metadata()
+                            .as_ref()
+                            .is_some_and(|m| m.get("model").is_some_and(|n| n == "cdl"))
+                    })
+                }
+        })
+        .expect("CDL weights were published");
+    let spec = ModelSpec {
+        name: "cdl".into(),
+        layers: 2,
+        hidden: 16,
+        regressor: 3,
+        output: OutputKind::Cartesian,
+    };
+    let weights = Weights::from_safetensors(&blob.bytes[12..], &spec).expect("valid weights");
+    let mut policy = GruInference::new(&spec, weights);
+    // The teacher's decisions during collection: the observation of a step and the command
+    // the tracker sent 1 ms later, grouped by episode.
+    let setups = run.probe.messages::<EpisodeSetup>("study", "setup");
+    let observations = run
+        .probe
+        .messages::<BlobObservation>("camera", "observation");
+    let commands = run.probe.messages::<Command>("tracker", "command");
+    let (mut sq_err, mut sq_act, mut n) = (0.0, 0.0, 0);
+    let mut history: Vec<[f64; 3]> = Vec::new();
+    let mut episode = u64::MAX;
+    for obs in &observations {
+        let Some(setup) = setups
+            .iter()
+            .rev()
+            .find(|s| s.header.stamp_ns < obs.header.stamp_ns)
+        else {
+            continue;
+        };
+        if setup.phase != Phase::Collect as u64 || obs.visible != 1 {
+            continue;
+        }
+        if setup.episode != episode {
+            episode = setup.episode;
+            history.clear();
+        }
+        history.push(error_of(&obs.r));
+        let Some(cmd) = commands
+            .iter()
+            .find(|c| c.header.stamp_ns == obs.header.stamp_ns + 1_000_000)
+        else {
+            continue;
+        };
+        let eta = cmd.as_slice();
+        if eta.iter().all(|v| *v == 0.0) {
+            continue;
+        }
+        let regressor: Vec<[f64; 3]> = (0..3)
+            .map(|back| {
+                history[history
+                    .len()
+                    .saturating_sub(3 - back)
+                    .min(history.len() - 1)]
+            })
+            .collect();
+        let mut out = [0.0; 3];
+        policy.forward(&regressor, &mut out);
+        for k in 0..3 {
+            sq_err += (out[k] - eta[k]).powi(2);
+            sq_act += eta[k].powi(2);
+        }
+        n += 1;
+    }
+    assert!(n > 100, "only {n} teacher decisions");
+    let relative = (sq_err / sq_act).sqrt();
+    assert!(
+        relative < 0.5,
+        "the clone's actions differ from the teacher's by {:.0} % (RMS)",
+        100.0 * relative
+    );
 }

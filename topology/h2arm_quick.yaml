@@ -20,7 +20,7 @@ actors:
     params:
       models: &models
         - { name: cdl, layers: 2, hidden: 16, regressor: 3, output: cartesian }
-        - { name: mdl, layers: 2, hidden: 32, regressor: 3, output: motor }
+        - { name: mdl, layers: 2, hidden: 64, regressor: 3, output: motor }
   llc:     { kind: h2arm.llc, rate_hz: 100, offset_ms: 2 }
   trainer:
     kind: bc.trainer
@@ -35,12 +35,12 @@ actors:
     on: observation
     params:
       models: *models
-      collect: { noise_free: 6, noisy: 6, noise_scales: [0.035, 0.05], corners: [1, 2], max_attempts: 40 }
+      collect: { noise_free: 20, noisy: 20, noise_scales: [0.035, 0.05], corners: [1, 2], max_attempts: 120 }
       evaluate:
-        - { label: CDL, controller: cdl, noise: 0.0, episodes: 4 }
-        - { label: MDL, controller: mdl, noise: 0.0, episodes: 4 }
-        - { label: CDL, controller: cdl, noise: 0.035, episodes: 4 }
-        - { label: MDL, controller: mdl, noise: 0.035, episodes: 4 }
+        - { label: CDL, controller: cdl, noise: 0.0, episodes: 8 }
+        - { label: MDL, controller: mdl, noise: 0.0, episodes: 8 }
+        - { label: CDL, controller: cdl, noise: 0.035, episodes: 8 }
+        - { label: MDL, controller: mdl, noise: 0.035, episodes: 8 }
 
 connections:
   - arm.blob -> camera.truth
@@ -58,7 +58,7 @@ connections:
   - tracker.command -> llc.teacher
   - tracker.command -> trainer.teacher
   - policy.command -> llc.policy
-  - llc.motors -> trainer.motors
+  - llc.reference -> trainer.motors
   - trainer.weights -> policy.weights
   - policy.status -> study.status
   - study.episode -> trainer.episodes

@@ -11,7 +11,10 @@
 
 use rand::SeedableRng;
 use runtime_core::message::Vector3;
-use runtime_core::{Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports, Time};
+use runtime_core::{
+    Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
+    Time,
+};
 use serde::Deserialize;
 
 use super::msgs::{BlobObservation, EpisodeSetup};
@@ -23,7 +26,11 @@ use super::task::{BLOB_RADIUS, HALF_FOV_TAN};
 pub fn measurement_sigma(r: &[f64; 3], visible: f64) -> [f64; 3] {
     let depth = r[2].max(0.0);
     let inflate = 1.0 / visible.clamp(0.05, 1.0).sqrt();
-    [(0.002 + 0.01 * depth) * inflate, (0.002 + 0.01 * depth) * inflate, (0.003 + 0.025 * depth) * inflate]
+    [
+        (0.002 + 0.01 * depth) * inflate,
+        (0.002 + 0.01 * depth) * inflate,
+        (0.003 + 0.025 * depth) * inflate,
+    ]
 }
 
 /// Fraction of the blob at `r` inside the image (product of the two axes' overlap).
@@ -76,7 +83,10 @@ impl Params for CameraParams {
             return Err(ParamError::new("waves", "expected 1..=4096"));
         }
         if !(0.0..1.0).contains(&self.min_visible) {
-            return Err(ParamError::new("min_visible", "expected a fraction in [0, 1)"));
+            return Err(ParamError::new(
+                "min_visible",
+                "expected a fraction in [0, 1)",
+            ));
         }
         ParamError::non_negative("depth_scale_sigma", self.depth_scale_sigma)
     }
@@ -96,7 +106,11 @@ pub struct Camera {
 impl Camera {
     fn new_episode(&mut self, ctx: &mut Context) {
         let (wind, n) = (self.p.wind_speed, self.p.waves);
-        self.waves = [WaveNoise::new(wind, n, ctx.rng()), WaveNoise::new(wind, n, ctx.rng()), WaveNoise::new(wind, n, ctx.rng())];
+        self.waves = [
+            WaveNoise::new(wind, n, ctx.rng()),
+            WaveNoise::new(wind, n, ctx.rng()),
+            WaveNoise::new(wind, n, ctx.rng()),
+        ];
         self.depth_scale = 1.0 + self.p.depth_scale_sigma * ctx.gaussian();
         self.episode_start = ctx.now();
     }
@@ -112,7 +126,11 @@ impl Actor for Camera {
 
     fn build(p: CameraParams, ports: &mut Ports) -> Result<Self, BuildError> {
         let mut rng = rand_chacha::ChaCha8Rng::from_seed([0; 32]);
-        let waves = [WaveNoise::new(p.wind_speed, 1, &mut rng), WaveNoise::new(p.wind_speed, 1, &mut rng), WaveNoise::new(p.wind_speed, 1, &mut rng)];
+        let waves = [
+            WaveNoise::new(p.wind_speed, 1, &mut rng),
+            WaveNoise::new(p.wind_speed, 1, &mut rng),
+            WaveNoise::new(p.wind_speed, 1, &mut rng),
+        ];
         Ok(Self {
             truth: ports.input("truth")?,
             setup: ports.input("setup")?,
@@ -130,13 +148,18 @@ impl Actor for Camera {
     }
 
     fn tick(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
-        let Some(truth) = self.truth.latest().map(|m| m.xyz) else { return Ok(()) };
+        let Some(truth) = self.truth.latest().map(|m| m.xyz) else {
+            return Ok(());
+        };
         if !truth.iter().all(|v| v.is_finite()) {
             return Err(ActorError::failed("non-finite blob position refused"));
         }
         let w = self.setup.latest().map_or(0.0, |s| s.noise_scale);
         let visible = visible_fraction(&truth);
-        let mut obs = BlobObservation { visible_fraction: visible, ..Default::default() };
+        let mut obs = BlobObservation {
+            visible_fraction: visible,
+            ..Default::default()
+        };
         if visible >= self.p.min_visible {
             let sigma = measurement_sigma(&truth, visible);
             let t = ctx.now().since(self.episode_start).as_secs_f64();
@@ -170,7 +193,10 @@ mod tests {
         assert_eq!(visible_fraction(&[0.0, 0.0, 0.2]), 1.0);
         assert_eq!(visible_fraction(&[0.5, 0.0, 0.2]), 0.0);
         let edge = visible_fraction(&[HALF_FOV_TAN[0] * 0.2, 0.0, 0.2]);
-        assert!((edge - 0.5).abs() < 1e-9, "a blob centred on the border is half visible: {edge}");
+        assert!(
+            (edge - 0.5).abs() < 1e-9,
+            "a blob centred on the border is half visible: {edge}"
+        );
     }
 
     #[test]

@@ -10,7 +10,9 @@
 //!   episode's scale `w`. Observations without the blob only predict.
 
 use runtime_core::message::{Belief, Vector};
-use runtime_core::{Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports};
+use runtime_core::{
+    Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
+};
 use serde::Deserialize;
 
 use super::camera::measurement_sigma;
@@ -54,7 +56,11 @@ impl Ekf {
         for k in 0..3 {
             s[k][k] += r[k];
         }
-        let innovation = [z[0] - self.mean[0], z[1] - self.mean[1], z[2] - self.mean[2]];
+        let innovation = [
+            z[0] - self.mean[0],
+            z[1] - self.mean[1],
+            z[2] - self.mean[2],
+        ];
         let s_inv_nu = solve3(&s, &innovation)?;
         let nis = (0..3).map(|k| innovation[k] * s_inv_nu[k]).sum::<f64>();
         // K = P S⁻¹, solved column by column (S symmetric).
@@ -70,7 +76,8 @@ impl Ekf {
         let mut cov = [[0.0; 3]; 3];
         for a in 0..3 {
             for b in 0..3 {
-                cov[a][b] = self.cov[a][b] - (0..3).map(|c| k_gain[a][c] * self.cov[c][b]).sum::<f64>();
+                cov[a][b] =
+                    self.cov[a][b] - (0..3).map(|c| k_gain[a][c] * self.cov[c][b]).sum::<f64>();
             }
         }
         // Keep it symmetric against round-off.
@@ -81,7 +88,11 @@ impl Ekf {
                 cov[b][a] = m;
             }
         }
-        if !mean.iter().chain(cov.iter().flatten()).all(|v| v.is_finite()) {
+        if !mean
+            .iter()
+            .chain(cov.iter().flatten())
+            .all(|v| v.is_finite())
+        {
             return None;
         }
         self.mean = mean;
@@ -186,8 +197,10 @@ impl Actor for Estimator {
                     let dq: Vec<f64> = (0..4).map(|k| joints[k] - self.last_joints[k]).collect();
                     let r_est = [f.mean[0], f.mean[1], f.mean[2] + TARGET_DEPTH];
                     let j = image_jacobian(&self.last_joints, &r_est);
-                    let delta: [f64; 3] = std::array::from_fn(|i| (0..4).map(|k| j[i][k] * dq[k]).sum());
-                    let q = delta.map(|d| self.p.process_noise.powi(2) + (self.p.motion_noise * d).powi(2));
+                    let delta: [f64; 3] =
+                        std::array::from_fn(|i| (0..4).map(|k| j[i][k] * dq[k]).sum());
+                    let q = delta
+                        .map(|d| self.p.process_noise.powi(2) + (self.p.motion_noise * d).powi(2));
                     f.predict(delta, q);
                     if visible && f.update(z, r_var).is_none() {
                         self.refused += 1;
@@ -196,7 +209,10 @@ impl Actor for Estimator {
             }
             self.last_joints = joints;
             if let Some(f) = &self.filter {
-                let mut b = Belief { dim: 3, ..Default::default() };
+                let mut b = Belief {
+                    dim: 3,
+                    ..Default::default()
+                };
                 b.mean[..3].copy_from_slice(&f.mean);
                 for a in 0..3 {
                     b.covariance[a][..3].copy_from_slice(&f.cov[a]);

@@ -9,7 +9,8 @@
 //! Both read and write the same safetensors with PyTorch's names for `torch.nn.GRU` and
 //! `torch.nn.Linear` (`gru.weight_ih_l{k}`, `gru.weight_hh_l{k}`, `gru.bias_ih_l{k}`,
 //! `gru.bias_hh_l{k}`, `head.weight`, `head.bias`; gate order r, z, n), plus the normalisation
-//! `norm.input_scale`, `norm.output_scale`, `norm.output_offset`. The file's metadata names the
+//! `norm.input_offset`, `norm.input_scale`, `norm.output_scale`, `norm.output_offset` (inputs are
+//! standardised per axis: `(e − offset) · scale`). The file's metadata names the
 //! model, its architecture and version.
 
 use std::collections::HashMap;
@@ -60,16 +61,33 @@ impl ModelSpec {
             OutputKind::Cartesian => "cartesian",
             OutputKind::Motor => "motor",
         };
-        format!("gru-{}x{}-l{}-{out}", self.layers, self.hidden, self.regressor)
+        format!(
+            "gru-{}x{}-l{}-{out}",
+            self.layers, self.hidden, self.regressor
+        )
     }
 
     /// Checks sizes (for parameter validation).
     pub fn check(&self) -> Result<(), String> {
-        if self.name.is_empty() || !self.name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_') {
-            return Err(format!("model name `{}`: use letters, digits and `_`", self.name));
+        if self.name.is_empty()
+            || !self
+                .name
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_')
+        {
+            return Err(format!(
+                "model name `{}`: use letters, digits and `_`",
+                self.name
+            ));
         }
-        if !(1..=8).contains(&self.layers) || !(1..=1024).contains(&self.hidden) || !(1..=16).contains(&self.regressor) {
-            return Err(format!("model `{}`: layers 1..=8, hidden 1..=1024, regressor 1..=16", self.name));
+        if !(1..=8).contains(&self.layers)
+            || !(1..=1024).contains(&self.hidden)
+            || !(1..=16).contains(&self.regressor)
+        {
+            return Err(format!(
+                "model `{}`: layers 1..=8, hidden 1..=1024, regressor 1..=16",
+                self.name
+            ));
         }
         Ok(())
     }
@@ -87,6 +105,7 @@ impl ModelSpec {
         }
         v.push(("head.weight".into(), vec![self.output_dim(), h]));
         v.push(("head.bias".into(), vec![self.output_dim()]));
+        v.push(("norm.input_offset".into(), vec![3]));
         v.push(("norm.input_scale".into(), vec![3]));
         v.push(("norm.output_scale".into(), vec![self.output_dim()]));
         v.push(("norm.output_offset".into(), vec![self.output_dim()]));
@@ -141,20 +160,41 @@ impl Weights {
             meta.get("model").map_or("?", String::as_str),
             meta.get("architecture").map_or("?", String::as_str)
         );
-        if meta.get("model") != Some(&spec.name) || meta.get("architecture") != Some(&spec.architecture()) {
-            return Err(WeightsError::Architecture { found, expected: format!("model `{}` ({})", spec.name, spec.architecture()) });
+        if meta.get("model") != Some(&spec.name)
+            || meta.get("architecture") != Some(&spec.architecture())
+        {
+            return Err(WeightsError::Architecture {
+                found,
+                expected: format!("model `{}` ({})", spec.name, spec.architecture()),
+            });
         }
-        let version = meta.get("version").and_then(|v| v.parse().ok()).unwrap_or(0);
+        let version = meta
+            .get("version")
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0);
         let mut tensors = HashMap::new();
         for (name, shape) in spec.tensor_shapes() {
-            let t = st.tensor(&name).map_err(|_| WeightsError::Tensor { name: name.clone(), problem: "missing".into() })?;
+            let t = st.tensor(&name).map_err(|_| WeightsError::Tensor {
+                name: name.clone(),
+                problem: "missing".into(),
+            })?;
             if t.dtype() != safetensors::Dtype::F32 {
-                return Err(WeightsError::Tensor { name, problem: format!("dtype {:?}, expected F32", t.dtype()) });
+                return Err(WeightsError::Tensor {
+                    name,
+                    problem: format!("dtype {:?}, expected F32", t.dtype()),
+                });
             }
             if t.shape() != shape.as_slice() {
-                return Err(WeightsError::Tensor { name, problem: format!("shape {:?}, expected {shape:?}", t.shape()) });
+                return Err(WeightsError::Tensor {
+                    name,
+                    problem: format!("shape {:?}, expected {shape:?}", t.shape()),
+                });
             }
-            let values: Vec<f32> = t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+            let values: Vec<f32> = t
+                .data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect();
             if !values.iter().all(|v| v.is_finite()) {
                 return Err(WeightsError::NonFinite(name));
             }
@@ -170,12 +210,17 @@ impl Weights {
         let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = shapes
             .into_iter()
             .map(|(name, shape)| {
-                let data = self.tensors.get(&name).map(|v| v.iter().flat_map(|f| f.to_le_bytes()).collect()).unwrap_or_default();
+                let data = self
+                    .tensors
+                    .get(&name)
+                    .map(|v| v.iter().flat_map(|f| f.to_le_bytes()).collect())
+                    .unwrap_or_default();
                 (name, shape, data)
             })
             .collect();
         for (name, shape, data) in &bytes {
-            let view = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), data)?;
+            let view =
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), data)?;
             views.push((name.clone(), view));
         }
         let meta = HashMap::from([
@@ -184,6 +229,31 @@ impl Weights {
             ("version".to_owned(), self.version.to_string()),
         ]);
         Ok(safetensors::serialize(views, Some(meta))?)
+    }
+}
+
+/// How inputs and outputs are scaled around the network.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Normalisation {
+    /// Subtracted from each input axis.
+    pub input_offset: [f32; 3],
+    /// Then multiplied with it.
+    pub input_scale: [f32; 3],
+    /// The network's outputs are multiplied with this...
+    pub output_scale: Vec<f32>,
+    /// ... and this is added.
+    pub output_offset: Vec<f32>,
+}
+
+impl Normalisation {
+    /// No scaling at all, for `outputs` outputs.
+    pub fn identity(outputs: usize) -> Self {
+        Self {
+            input_offset: [0.0; 3],
+            input_scale: [1.0; 3],
+            output_scale: vec![1.0; outputs],
+            output_offset: vec![0.0; outputs],
+        }
     }
 }
 
@@ -199,8 +269,13 @@ fn sigmoid(t: &Tensor) -> candle_core::Result<Tensor> {
 }
 
 impl CandleGru {
-    /// Fresh weights, uniform in ±1/√hidden as PyTorch initialises them, from `rng`.
-    pub fn new(spec: &ModelSpec, rng: &mut impl rand::Rng, output_scale: &[f32], output_offset: &[f32]) -> candle_core::Result<Self> {
+    /// Fresh weights, uniform in ±1/√hidden as PyTorch initialises them, from `rng`, with the
+    /// given normalisation.
+    pub fn new(
+        spec: &ModelSpec,
+        rng: &mut impl rand::Rng,
+        norm: &Normalisation,
+    ) -> candle_core::Result<Self> {
         let bound = 1.0 / (spec.hidden as f64).sqrt();
         let mut vars = Vec::new();
         let mut fixed = HashMap::new();
@@ -208,12 +283,15 @@ impl CandleGru {
             let n: usize = shape.iter().product();
             let values: Vec<f32> = if name.starts_with("norm.") {
                 match name.as_str() {
-                    "norm.input_scale" => vec![10.0; n],
-                    "norm.output_scale" => output_scale.to_vec(),
-                    _ => output_offset.to_vec(),
+                    "norm.input_offset" => norm.input_offset.to_vec(),
+                    "norm.input_scale" => norm.input_scale.to_vec(),
+                    "norm.output_scale" => norm.output_scale.clone(),
+                    _ => norm.output_offset.clone(),
                 }
             } else {
-                (0..n).map(|_| ((2.0 * rng.random::<f64>() - 1.0) * bound) as f32).collect()
+                (0..n)
+                    .map(|_| ((2.0 * rng.random::<f64>() - 1.0) * bound) as f32)
+                    .collect()
             };
             let t = Tensor::from_vec(values, shape.as_slice(), &Device::Cpu)?;
             if name.starts_with("norm.") {
@@ -222,7 +300,11 @@ impl CandleGru {
                 vars.push((name, Var::from_tensor(&t)?));
             }
         }
-        Ok(Self { spec: spec.clone(), vars, fixed })
+        Ok(Self {
+            spec: spec.clone(),
+            vars,
+            fixed,
+        })
     }
 
     fn var(&self, name: &str) -> candle_core::Result<&Tensor> {
@@ -240,11 +322,14 @@ impl CandleGru {
 
     /// Normalised outputs for regressors `x` of shape `[batch, l, 3]` (metres).
     pub fn forward_normalised(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let offset = self.fixed["norm.input_offset"].reshape((1, 1, 3))?;
         let scale = self.fixed["norm.input_scale"].reshape((1, 1, 3))?;
-        let x = x.broadcast_mul(&scale)?;
+        let x = x.broadcast_sub(&offset)?.broadcast_mul(&scale)?;
         let (batch, steps, _) = x.dims3()?;
         let h_dim = self.spec.hidden;
-        let mut inputs: Vec<Tensor> = (0..steps).map(|t| x.narrow(1, t, 1)?.squeeze(1)).collect::<candle_core::Result<_>>()?;
+        let mut inputs: Vec<Tensor> = (0..steps)
+            .map(|t| x.narrow(1, t, 1)?.squeeze(1))
+            .collect::<candle_core::Result<_>>()?;
         let mut h = Tensor::zeros((batch, h_dim), DType::F32, &Device::Cpu)?;
         for k in 0..self.spec.layers {
             let w_ih = self.var(&format!("gru.weight_ih_l{k}"))?.t()?;
@@ -265,7 +350,8 @@ impl CandleGru {
             }
             inputs = outputs;
         }
-        h.matmul(&self.var("head.weight")?.t()?)?.broadcast_add(self.var("head.bias")?)
+        h.matmul(&self.var("head.weight")?.t()?)?
+            .broadcast_add(self.var("head.bias")?)
     }
 
     /// Outputs in physical units for regressors `x` `[batch, l, 3]`.
@@ -313,6 +399,7 @@ pub struct GruInference {
     layers: Vec<Layer>,
     head_w: Vec<f32>,
     head_b: Vec<f32>,
+    input_offset: [f32; 3],
     input_scale: [f32; 3],
     output_scale: Vec<f32>,
     output_offset: Vec<f32>,
@@ -341,7 +428,9 @@ impl GruInference {
             })
             .collect();
         let s = take(&mut w, "norm.input_scale");
+        let o = take(&mut w, "norm.input_offset");
         Self {
+            input_offset: [o[0], o[1], o[2]],
             spec: spec.clone(),
             layers,
             head_w: take(&mut w, "head.weight"),
@@ -369,7 +458,7 @@ impl GruInference {
         let steps = errors.len().min(self.spec.regressor);
         for (t, e) in errors.iter().take(steps).enumerate() {
             for k in 0..3 {
-                self.seq_a[t * 3 + k] = e[k] as f32 * self.input_scale[k];
+                self.seq_a[t * 3 + k] = (e[k] as f32 - self.input_offset[k]) * self.input_scale[k];
             }
         }
         for layer in &self.layers {
@@ -390,7 +479,7 @@ impl GruInference {
         }
         for (o, slot) in out.iter_mut().enumerate().take(self.head_b.len()) {
             let row = &self.head_w[o * hd..(o + 1) * hd];
-            let y = self.head_b[o] + row.iter().zip(&self.h).map(|(w, h)| w * h).sum::<f32>();
+            let y = self.head_b[o] + dot(row, &self.h);
             *slot = f64::from(y * self.output_scale[o] + self.output_offset[o]);
         }
     }
@@ -403,9 +492,26 @@ fn sigmoid_f(x: f32) -> f32 {
 fn matvec(w: &[f32], b: &[f32], x: &[f32], out: &mut [f32]) {
     let n = x.len();
     for (i, o) in out.iter_mut().enumerate() {
-        let row = &w[i * n..(i + 1) * n];
-        *o = b[i] + row.iter().zip(x).map(|(a, b)| a * b).sum::<f32>();
+        *o = b[i] + dot(&w[i * n..(i + 1) * n], x);
     }
+}
+
+/// A dot product with eight independent accumulators, which the compiler turns into SIMD.
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f32 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    acc.iter().sum::<f32>() + tail
 }
 
 #[cfg(test)]
@@ -414,22 +520,54 @@ mod tests {
     use rand::SeedableRng;
 
     fn spec(output: OutputKind) -> ModelSpec {
-        ModelSpec { name: "m".into(), layers: 2, hidden: 8, regressor: 3, output }
+        ModelSpec {
+            name: "m".into(),
+            layers: 2,
+            hidden: 8,
+            regressor: 3,
+            output,
+        }
     }
 
     #[test]
     fn plain_inference_equals_candle_forward() {
         let spec = spec(OutputKind::Motor);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let net = CandleGru::new(&spec, &mut rng, &[2.0; 7], &[0.5; 7]).expect("net");
+        let norm = Normalisation {
+            input_offset: [0.01, -0.02, 0.1],
+            input_scale: [10.0, 12.0, 8.0],
+            output_scale: vec![2.0; 7],
+            output_offset: vec![0.5; 7],
+        };
+        let net = CandleGru::new(&spec, &mut rng, &norm).expect("net");
         let errors = [[0.1, -0.05, 0.12], [0.08, -0.04, 0.1], [0.06, -0.03, 0.09]];
-        let x = Tensor::from_vec(errors.iter().flatten().map(|v| *v as f32).collect::<Vec<_>>(), (1, 3, 3), &Device::Cpu).expect("x");
-        let want = net.forward(&x).expect("forward").flatten_all().expect("flat").to_vec1::<f32>().expect("vec");
+        let x = Tensor::from_vec(
+            errors
+                .iter()
+                .flatten()
+                .map(|v| *v as f32)
+                .collect::<Vec<_>>(),
+            (1, 3, 3),
+            &Device::Cpu,
+        )
+        .expect("x");
+        let want = net
+            .forward(&x)
+            .expect("forward")
+            .flatten_all()
+            .expect("flat")
+            .to_vec1::<f32>()
+            .expect("vec");
         let mut engine = GruInference::new(&spec, net.weights(1).expect("weights"));
         let mut got = [0.0; 7];
         engine.forward(&errors, &mut got);
         for k in 0..7 {
-            assert!((got[k] - f64::from(want[k])).abs() < 1e-5, "output {k}: {} vs {}", got[k], want[k]);
+            assert!(
+                (got[k] - f64::from(want[k])).abs() < 1e-5,
+                "output {k}: {} vs {}",
+                got[k],
+                want[k]
+            );
         }
     }
 
@@ -437,19 +575,31 @@ mod tests {
     fn weights_round_trip_through_safetensors_and_bad_files_are_refused() {
         let spec = spec(OutputKind::Cartesian);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
-        let net = CandleGru::new(&spec, &mut rng, &[1.0; 3], &[0.0; 3]).expect("net");
+        let net = CandleGru::new(&spec, &mut rng, &Normalisation::identity(3)).expect("net");
         let w = net.weights(7).expect("weights");
         let bytes = w.to_safetensors(&spec).expect("serialise");
         assert_eq!(Weights::from_safetensors(&bytes, &spec).expect("read"), w);
         // Truncated.
-        assert!(matches!(Weights::from_safetensors(&bytes[..bytes.len() / 2], &spec), Err(WeightsError::Format(_))));
+        assert!(matches!(
+            Weights::from_safetensors(&bytes[..bytes.len() / 2], &spec),
+            Err(WeightsError::Format(_))
+        ));
         // Another architecture.
-        let other = ModelSpec { hidden: 9, ..spec.clone() };
-        assert!(matches!(Weights::from_safetensors(&bytes, &other), Err(WeightsError::Architecture { .. })));
+        let other = ModelSpec {
+            hidden: 9,
+            ..spec.clone()
+        };
+        assert!(matches!(
+            Weights::from_safetensors(&bytes, &other),
+            Err(WeightsError::Architecture { .. })
+        ));
         // NaN inside.
         let mut bad = w.clone();
         bad.tensors.get_mut("head.bias").expect("bias")[0] = f32::NAN;
         let bytes = bad.to_safetensors(&spec).expect("serialise");
-        assert!(matches!(Weights::from_safetensors(&bytes, &spec), Err(WeightsError::NonFinite(_))));
+        assert!(matches!(
+            Weights::from_safetensors(&bytes, &spec),
+            Err(WeightsError::NonFinite(_))
+        ));
     }
 }

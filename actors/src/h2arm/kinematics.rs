@@ -44,7 +44,11 @@ pub fn camera_pose(q: &[f64; 4]) -> CameraPose {
     let height = SHOULDER_HEIGHT + UPPER_ARM * q[1].sin() + (FOREARM + q[3]) * sp;
     CameraPose {
         position: [reach * c1, reach * s1, height],
-        axes: [[s1, -c1, 0.0], [sp * c1, sp * s1, -cp], [cp * c1, cp * s1, sp]],
+        axes: [
+            [s1, -c1, 0.0],
+            [sp * c1, sp * s1, -cp],
+            [cp * c1, cp * s1, sp],
+        ],
     }
 }
 
@@ -55,8 +59,16 @@ fn dot(a: &V3, b: &V3) -> f64 {
 /// The blob at world point `blob`, seen from the camera of joints `q`.
 pub fn blob_in_camera(q: &[f64; 4], blob: &V3) -> V3 {
     let pose = camera_pose(q);
-    let d = [blob[0] - pose.position[0], blob[1] - pose.position[1], blob[2] - pose.position[2]];
-    [dot(&pose.axes[0], &d), dot(&pose.axes[1], &d), dot(&pose.axes[2], &d)]
+    let d = [
+        blob[0] - pose.position[0],
+        blob[1] - pose.position[1],
+        blob[2] - pose.position[2],
+    ];
+    [
+        dot(&pose.axes[0], &d),
+        dot(&pose.axes[1], &d),
+        dot(&pose.axes[2], &d),
+    ]
 }
 
 /// The world point seen at `r` in the camera of joints `q` (inverse of [`blob_in_camera`]).
@@ -92,7 +104,8 @@ pub fn image_jacobian(q: &[f64; 4], r: &V3) -> [[f64; 4]; 3] {
 /// Solves the 3×3 system `a x = b` (Cramer's rule); `None` if singular.
 pub fn solve3(a: &[[f64; 3]; 3], b: &V3) -> Option<V3> {
     let det = |m: &[[f64; 3]; 3]| {
-        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
             + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
     };
     let d = det(a);
@@ -125,7 +138,9 @@ pub fn inverse_kinematics(q: &[f64; 4], r: &V3, r_dot: &V3, damping: f64) -> [f6
             }
             a[r1][r1] += damping * damping;
         }
-        let Some(y) = solve3(&a, r_dot) else { return [0.0; 4] };
+        let Some(y) = solve3(&a, r_dot) else {
+            return [0.0; 4];
+        };
         for k in 0..4 {
             qd[k] = w[k] * (0..3).map(|i| j[i][k] * y[i]).sum::<f64>();
         }
@@ -181,7 +196,12 @@ mod tests {
 
     #[test]
     fn camera_axes_are_orthonormal_and_right_handed() {
-        for q in [[0.0, 0.0, 0.0, 0.0], HOME, [0.7, 1.0, -1.9, 0.08], [-1.2, -0.3, 0.3, 0.02]] {
+        for q in [
+            [0.0, 0.0, 0.0, 0.0],
+            HOME,
+            [0.7, 1.0, -1.9, 0.08],
+            [-1.2, -0.3, 0.3, 0.02],
+        ] {
             let p = camera_pose(&q);
             for a in 0..3 {
                 assert!((norm(&p.axes[a]) - 1.0).abs() < 1e-12);
@@ -190,7 +210,11 @@ mod tests {
                 }
             }
             let [x, y, z] = p.axes;
-            let cross = [x[1] * y[2] - x[2] * y[1], x[2] * y[0] - x[0] * y[2], x[0] * y[1] - x[1] * y[0]];
+            let cross = [
+                x[1] * y[2] - x[2] * y[1],
+                x[2] * y[0] - x[0] * y[2],
+                x[0] * y[1] - x[1] * y[0],
+            ];
             for k in 0..3 {
                 assert!((cross[k] - z[k]).abs() < 1e-12, "x × y = z");
             }
@@ -204,7 +228,9 @@ mod tests {
         assert!((p.position[2] - SHOULDER_HEIGHT).abs() < 1e-12);
         // Yaw turns the arm about the vertical axis.
         let p = camera_pose(&[std::f64::consts::FRAC_PI_2, 0.0, 0.0, 0.0]);
-        assert!(p.position[0].abs() < 1e-12 && (p.position[1] - (UPPER_ARM + FOREARM)).abs() < 1e-12);
+        assert!(
+            p.position[0].abs() < 1e-12 && (p.position[1] - (UPPER_ARM + FOREARM)).abs() < 1e-12
+        );
     }
 
     #[test]
@@ -225,12 +251,24 @@ mod tests {
         let r = [0.05, 0.03, 0.2];
         let want = [-0.01, 0.02, -0.03];
         let qd = inverse_kinematics(&HOME, &r, &want, 1e-4);
-        let at_limit = inverse_kinematics(&[0.0, 0.45, -0.75, 0.10], &[0.0, 0.0, 0.3], &[0.0, 0.0, -0.05], 1e-4);
-        assert_eq!(at_limit[3], 0.0, "the prismatic joint at its end is not pushed further");
+        let at_limit = inverse_kinematics(
+            &[0.0, 0.45, -0.75, 0.10],
+            &[0.0, 0.0, 0.3],
+            &[0.0, 0.0, -0.05],
+            1e-4,
+        );
+        assert_eq!(
+            at_limit[3], 0.0,
+            "the prismatic joint at its end is not pushed further"
+        );
         let j = image_jacobian(&HOME, &r);
         for i in 0..3 {
             let got: f64 = (0..4).map(|k| j[i][k] * qd[k]).sum();
-            assert!((got - want[i]).abs() < 1e-4, "axis {i}: {got} vs {}", want[i]);
+            assert!(
+                (got - want[i]).abs() < 1e-4,
+                "axis {i}: {got} vs {}",
+                want[i]
+            );
         }
     }
 

@@ -15,10 +15,16 @@
 //!   only posture estimate there is (no encoders), published for the estimator.
 
 use runtime_core::message::{Command, CommandMode, Vector};
-use runtime_core::{Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports, Time};
+use runtime_core::{
+    Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
+    Time,
+};
 use serde::Deserialize;
 
-use super::kinematics::{HOME, JOINT_LIMITS, MOTOR_MAX, MOTORS, inverse_kinematics, joint_rates_for_motors, motors_for_joint_rates};
+use super::kinematics::{
+    HOME, JOINT_LIMITS, MOTOR_MAX, MOTORS, inverse_kinematics, joint_rates_for_motors,
+    motors_for_joint_rates,
+};
 use super::msgs::{BlobObservation, EpisodeSetup};
 
 /// Parameters of [`LowLevelControl`].
@@ -73,7 +79,13 @@ pub fn saturate(u: &mut [f64; MOTORS], max: f64) {
 }
 
 /// Motor speeds for a Cartesian error rate `eta` at posture `q` with the blob at `r`.
-pub fn motors_for_cartesian(q: &[f64; 4], r: &[f64; 3], eta: &[f64; 3], damping: f64, max: f64) -> [f64; MOTORS] {
+pub fn motors_for_cartesian(
+    q: &[f64; 4],
+    r: &[f64; 3],
+    eta: &[f64; 3],
+    damping: f64,
+    max: f64,
+) -> [f64; MOTORS] {
     let qd = inverse_kinematics(q, r, eta, damping);
     let mut u = motors_for_joint_rates(&qd);
     saturate(&mut u, max);
@@ -88,6 +100,7 @@ pub struct LowLevelControl {
     setup: Input<EpisodeSetup>,
     observation: Input<BlobObservation>,
     motors: Output<Command>,
+    reference: Output<Command>,
     joints: Output<Vector>,
     q_est: [f64; 4],
     last_tick: Option<Time>,
@@ -108,7 +121,13 @@ impl LowLevelControl {
         match (cmd.mode, v.len()) {
             (m, 3) if m == CommandMode::Cartesian as u32 => {
                 let eta = [v[0], v[1], v[2]];
-                Some(motors_for_cartesian(&self.q_est, &self.last_r, &eta, self.p.ik_damping, self.p.motor_max))
+                Some(motors_for_cartesian(
+                    &self.q_est,
+                    &self.last_r,
+                    &eta,
+                    self.p.ik_damping,
+                    self.p.motor_max,
+                ))
             }
             (m, MOTORS) if m == CommandMode::Velocity as u32 => {
                 let mut u = [0.0; MOTORS];
@@ -127,8 +146,18 @@ impl Actor for LowLevelControl {
         PortSpec::latest::<Command>("teacher", "the BSP teacher's Cartesian command").optional(),
         PortSpec::latest::<Command>("policy", "the policy's Cartesian or motor command").optional(),
         PortSpec::latest::<EpisodeSetup>("setup", "who drives"),
-        PortSpec::latest::<BlobObservation>("observation", "latest measurement, for inverse kinematics"),
-        PortSpec::output::<Command>("motors", "7 motor speeds to the arm, rad/s"),
+        PortSpec::latest::<BlobObservation>(
+            "observation",
+            "latest measurement, for inverse kinematics",
+        ),
+        PortSpec::output::<Command>(
+            "motors",
+            "7 motor speeds to the arm (dead zone compensated), rad/s",
+        ),
+        PortSpec::output::<Command>(
+            "reference",
+            "u*: the motor speeds the motor model asks for, before compensation",
+        ),
         PortSpec::output::<Vector>("joints", "dead-reckoned joint estimate q̄"),
     ];
 
@@ -139,6 +168,7 @@ impl Actor for LowLevelControl {
             setup: ports.input("setup")?,
             observation: ports.input("observation")?,
             motors: ports.output("motors")?,
+            reference: ports.output("reference")?,
             joints: ports.output("joints")?,
             q_est: HOME,
             last_tick: None,
@@ -159,7 +189,11 @@ impl Actor for LowLevelControl {
             self.last_r = obs.r;
         }
         let controller = self.setup.latest().map_or(0, |s| s.controller);
-        let cmd = if controller == 0 { self.teacher.latest().copied() } else { self.policy.latest().copied() };
+        let cmd = if controller == 0 {
+            self.teacher.latest().copied()
+        } else {
+            self.policy.latest().copied()
+        };
         let watchdog = std::time::Duration::from_secs_f64(self.p.watchdog_ms / 1000.0);
         let fresh = cmd.filter(|c| now.since(Time(c.header.stamp_ns)) <= watchdog);
         let u = match fresh {
@@ -185,17 +219,22 @@ impl Actor for LowLevelControl {
             let dt = now.since(last).as_secs_f64();
             let qd = joint_rates_for_motors(&u);
             for k in 0..4 {
-                self.q_est[k] = (self.q_est[k] + qd[k] * dt).clamp(JOINT_LIMITS[k][0], JOINT_LIMITS[k][1]);
+                self.q_est[k] =
+                    (self.q_est[k] + qd[k] * dt).clamp(JOINT_LIMITS[k][0], JOINT_LIMITS[k][1]);
             }
         }
         self.last_tick = Some(now);
         let mut sent = u;
         for v in &mut sent {
             if v.abs() > 1e-9 {
-                *v = v.signum() * (v.abs() + self.p.dead_zone).min(self.p.motor_max + self.p.dead_zone);
+                *v = v.signum()
+                    * (v.abs() + self.p.dead_zone).min(self.p.motor_max + self.p.dead_zone);
             }
         }
-        self.motors.publish(Command::new(CommandMode::Velocity, &sent))?;
+        self.reference
+            .publish(Command::new(CommandMode::Velocity, &u))?;
+        self.motors
+            .publish(Command::new(CommandMode::Velocity, &sent))?;
         self.joints.publish(Vector::from_slice(&self.q_est))?;
         Ok(())
     }

@@ -37,7 +37,9 @@ pub enum Phase {
 impl Phase {
     /// The phase encoded in a message, if valid.
     pub fn from_u64(v: u64) -> Option<Self> {
-        [Phase::Collect, Phase::Train, Phase::Evaluate, Phase::Done].into_iter().find(|p| *p as u64 == v)
+        [Phase::Collect, Phase::Train, Phase::Evaluate, Phase::Done]
+            .into_iter()
+            .find(|p| *p as u64 == v)
     }
 }
 

@@ -60,7 +60,10 @@ impl WaveNoise {
 
     /// ζ at time `t` (s) and location `x` (m).
     pub fn elevation(&self, t: f64, x: f64) -> f64 {
-        self.waves.iter().map(|(a, w, k, e)| a * (w * t - k * x + e).sin()).sum()
+        self.waves
+            .iter()
+            .map(|(a, w, k, e)| a * (w * t - k * x + e).sin())
+            .sum()
     }
 
     /// `Σ A_j² / 2`: the variance of ζ over time for this discretisation.
@@ -82,7 +85,10 @@ mod tests {
         let mut means = Vec::new();
         for _ in 0..8 {
             let noise = WaveNoise::new(wind, 48, &mut rng);
-            assert!((noise.variance() / expected - 1.0).abs() < 0.02, "discretised energy");
+            assert!(
+                (noise.variance() / expected - 1.0).abs() < 0.02,
+                "discretised energy"
+            );
             // Time average of ζ² over 2000 s sampled at 10 Hz.
             let n = 20_000;
             let (mut sum, mut sq) = (0.0, 0.0);
@@ -95,7 +101,10 @@ mod tests {
             means.push(sq / n as f64 - mean * mean);
         }
         let sample = means.iter().sum::<f64>() / means.len() as f64;
-        assert!((sample / expected - 1.0).abs() < 0.1, "sample variance {sample} vs ∫S = {expected}");
+        assert!(
+            (sample / expected - 1.0).abs() < 0.1,
+            "sample variance {sample} vs ∫S = {expected}"
+        );
     }
 
     #[test]

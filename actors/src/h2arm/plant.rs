@@ -19,10 +19,15 @@
 
 use rand::RngExt;
 use runtime_core::message::{Command, Vector, Vector3};
-use runtime_core::{Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports, Time};
+use runtime_core::{
+    Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
+    Time,
+};
 use serde::Deserialize;
 
-use super::kinematics::{HOME, JOINT_LIMITS, MOTORS, SCREW_LEAD, TENDON_RATIO, blob_in_camera, world_point};
+use super::kinematics::{
+    HOME, JOINT_LIMITS, MOTORS, SCREW_LEAD, TENDON_RATIO, blob_in_camera, world_point,
+};
 use super::msgs::EpisodeSetup;
 use super::task::start_position;
 
@@ -97,7 +102,7 @@ mod d {
         0.05
     }
     pub fn corner_area() -> [f64; 2] {
-        [0.7, 0.98]
+        [0.4, 0.98]
     }
 }
 
@@ -113,11 +118,17 @@ impl Params for PlantParams {
         ParamError::positive("initial_error", self.initial_error)?;
         ParamError::non_negative("posture_spread", self.posture_spread)?;
         if !(self.slack_max.is_finite() && self.slack_max >= self.slack_min) {
-            return Err(ParamError::new("slack_max", "expected a finite number >= slack_min"));
+            return Err(ParamError::new(
+                "slack_max",
+                "expected a finite number >= slack_min",
+            ));
         }
         let [lo, hi] = self.corner_area;
         if !(0.0 < lo && lo <= hi && hi <= 1.2) {
-            return Err(ParamError::new("corner_area", "expected 0 < min <= max <= 1.2"));
+            return Err(ParamError::new(
+                "corner_area",
+                "expected 0 < min <= max <= 1.2",
+            ));
         }
         Ok(())
     }
@@ -156,7 +167,8 @@ impl Plant {
                 v *= self.p.stiffness_down;
             }
             let common = TENDON_RATIO * (ua + ub) / 2.0;
-            self.slack[i] = (self.slack[i] - self.p.slack_gain * common * dt).clamp(self.p.slack_min, self.p.slack_max);
+            self.slack[i] = (self.slack[i] - self.p.slack_gain * common * dt)
+                .clamp(self.p.slack_min, self.p.slack_max);
             let [lo, hi] = JOINT_LIMITS[i];
             self.drive[i] = (self.drive[i] + v * dt).clamp(lo - self.slack[i], hi + self.slack[i]);
             let (low, high) = (self.drive[i] - self.slack[i], self.drive[i] + self.slack[i]);
@@ -194,7 +206,10 @@ impl Actor for Plant {
         PortSpec::latest::<Command>("motors", "7 motor speeds, rad/s"),
         PortSpec::latest::<EpisodeSetup>("setup", "start corner of the episode"),
         PortSpec::output::<Vector3>("blob", "true blob position in the camera frame, m"),
-        PortSpec::output::<Vector>("joints", "true joint positions (no encoder: logs and tests only)"),
+        PortSpec::output::<Vector>(
+            "joints",
+            "true joint positions (no encoder: logs and tests only)",
+        ),
     ];
 
     fn build(p: PlantParams, ports: &mut Ports) -> Result<Self, BuildError> {
@@ -244,7 +259,10 @@ impl Actor for Plant {
             }
         }
         self.last = Some(now);
-        self.blob_out.publish(Vector3 { xyz: blob_in_camera(&self.q, &self.blob), ..Default::default() })?;
+        self.blob_out.publish(Vector3 {
+            xyz: blob_in_camera(&self.q, &self.blob),
+            ..Default::default()
+        })?;
         self.joints_out.publish(Vector::from_slice(&self.q))?;
         Ok(())
     }
@@ -263,7 +281,14 @@ mod tests {
 
     fn plant() -> Plant {
         let t = runtime_core::transport::inproc::InProcess::new();
-        let mut ports = Ports::for_test("t", "plant", Plant::PORTS, &[], t, runtime_core::Clock::sim());
+        let mut ports = Ports::for_test(
+            "t",
+            "plant",
+            Plant::PORTS,
+            &[],
+            t,
+            runtime_core::Clock::sim(),
+        );
         let params: PlantParams = serde_json::from_str("{}").expect("defaults");
         Plant::build(params, &mut ports).expect("build")
     }
@@ -284,7 +309,12 @@ mod tests {
             p.step(&u, 0.01);
         }
         for k in 0..4 {
-            assert!((p.q[k] - q0[k] - qd[k]).abs() < 1e-9, "joint {k}: moved {} for {}", p.q[k] - q0[k], qd[k]);
+            assert!(
+                (p.q[k] - q0[k] - qd[k]).abs() < 1e-9,
+                "joint {k}: moved {} for {}",
+                p.q[k] - q0[k],
+                qd[k]
+            );
         }
     }
 
@@ -299,7 +329,10 @@ mod tests {
         for _ in 0..10 {
             p.step(&u, 0.01);
         }
-        assert!((p.q[0] - q0[0]).abs() < 1e-12, "inside the band the joint does not move");
+        assert!(
+            (p.q[0] - q0[0]).abs() < 1e-12,
+            "inside the band the joint does not move"
+        );
         // A command under the dead zone does nothing at all.
         let tiny = [0.1, -0.1, 0.0, 0.0, 0.0, 0.0, 0.1];
         assert!(tiny.iter().all(|u: &f64| u.abs() < p.p.dead_zone));
@@ -315,8 +348,15 @@ mod tests {
         for _ in 0..200 {
             p.step(&both_out, 0.01);
         }
-        assert!(p.slack.iter().all(|s| (*s - p.p.slack_max).abs() < 1e-9), "{:?}", p.slack);
-        assert!(p.q[1] < p.drive[1], "the shoulder sags to the low side of its band");
+        assert!(
+            p.slack.iter().all(|s| (*s - p.p.slack_max).abs() < 1e-9),
+            "{:?}",
+            p.slack
+        );
+        assert!(
+            p.q[1] < p.drive[1],
+            "the shoulder sags to the low side of its band"
+        );
     }
 
     #[test]

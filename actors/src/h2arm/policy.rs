@@ -1,7 +1,8 @@
 //! The policy actor: runs the active GRU model on the regressor of the last `l` errors.
 //!
 //! It holds every model of the study (CDL, MDL, MDL with other regressor lengths) and runs the
-//! one the episode setup names. Weights arrive as safetensors blobs; each offer is checked
+//! one the episode setup names. When the camera loses the blob it commands a stop rather than
+//! act on an old error. Weights arrive as safetensors blobs; each offer is checked
 //! (model name and architecture in the metadata, tensor names, shapes, dtypes, finite values)
 //! before it replaces anything — a refused offer is counted and logged, and the model keeps its
 //! previous weights. The versions in use are published on `status`.
@@ -13,7 +14,9 @@
 use std::time::Instant;
 
 use runtime_core::message::{Blob, Command, CommandMode};
-use runtime_core::{Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports};
+use runtime_core::{
+    Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
+};
 use serde::Deserialize;
 
 use super::gru::{GruInference, ModelSpec, OutputKind, Weights};
@@ -38,12 +41,19 @@ impl Params for PolicyParams {
 /// Checks a model list (shared with the trainer and the study).
 pub fn check_models(models: &[ModelSpec]) -> Result<(), ParamError> {
     if models.is_empty() || models.len() > MAX_MODELS {
-        return Err(ParamError::new("models", format!("expected 1..={MAX_MODELS} models")));
+        return Err(ParamError::new(
+            "models",
+            format!("expected 1..={MAX_MODELS} models"),
+        ));
     }
     for (i, m) in models.iter().enumerate() {
-        m.check().map_err(|e| ParamError::new(format!("models.{i}"), e))?;
+        m.check()
+            .map_err(|e| ParamError::new(format!("models.{i}"), e))?;
         if models[..i].iter().any(|o| o.name == m.name) {
-            return Err(ParamError::new(format!("models.{i}.name"), format!("model `{}` is listed twice", m.name)));
+            return Err(ParamError::new(
+                format!("models.{i}.name"),
+                format!("model `{}` is listed twice", m.name),
+            ));
         }
     }
     Ok(())
@@ -65,7 +75,6 @@ pub struct Policy {
     weights: Input<Blob>,
     command: Output<Command>,
     status: Output<ModelStatus>,
-    last_error: Option<[f64; 3]>,
     /// Weight offers refused.
     pub refused: u64,
     status_dirty: bool,
@@ -76,13 +85,26 @@ impl Policy {
         if &*blob.format != "safetensors" {
             return Err(format!("format `{}`, expected `safetensors`", blob.format));
         }
-        let (_, meta) = safetensors::SafeTensors::read_metadata(&blob.data).map_err(|e| format!("not a safetensors file: {e}"))?;
-        let name = meta.metadata().as_ref().and_then(|m| m.get("model").cloned()).unwrap_or_default();
-        let index = self.slots.iter().position(|s| s.spec.name == name).ok_or_else(|| format!("no model named `{name}`"))?;
+        let (_, meta) = safetensors::SafeTensors::read_metadata(&blob.data)
+            .map_err(|e| format!("not a safetensors file: {e}"))?;
+        let name = meta
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get("model").cloned())
+            .unwrap_or_default();
+        let index = self
+            .slots
+            .iter()
+            .position(|s| s.spec.name == name)
+            .ok_or_else(|| format!("no model named `{name}`"))?;
         let slot = &mut self.slots[index];
-        let weights = Weights::from_safetensors(&blob.data, &slot.spec).map_err(|e| e.to_string())?;
+        let weights =
+            Weights::from_safetensors(&blob.data, &slot.spec).map_err(|e| e.to_string())?;
         if weights.version <= slot.version {
-            return Err(format!("version {} is not newer than {}", weights.version, slot.version));
+            return Err(format!(
+                "version {} is not newer than {}",
+                weights.version, slot.version
+            ));
         }
         let version = weights.version;
         slot.engine = Some(GruInference::new(&slot.spec, weights));
@@ -96,7 +118,11 @@ impl Actor for Policy {
     const PORTS: &'static [PortSpec] = &[
         PortSpec::latest::<BlobObservation>("observation", "camera measurements"),
         PortSpec::latest::<EpisodeSetup>("setup", "which model drives"),
-        PortSpec::blob_input("weights", runtime_core::transport::InputMode::Queue(16), "safetensors weight offers"),
+        PortSpec::blob_input(
+            "weights",
+            runtime_core::transport::InputMode::Queue(16),
+            "safetensors weight offers",
+        ),
         PortSpec::output::<Command>("command", "η* (Cartesian) or u* (motor speeds)"),
         PortSpec::output::<ModelStatus>("status", "the version each model runs"),
     ];
@@ -120,7 +146,6 @@ impl Actor for Policy {
             weights: ports.blob_input("weights")?,
             command: ports.output("command")?,
             status: ports.output("status")?,
-            last_error: None,
             refused: 0,
             status_dirty: true,
         })
@@ -141,26 +166,41 @@ impl Actor for Policy {
             }
         }
         if self.status_dirty {
-            let mut s = ModelStatus { refused: self.refused, ..Default::default() };
+            let mut s = ModelStatus {
+                refused: self.refused,
+                ..Default::default()
+            };
             for (k, slot) in self.slots.iter().enumerate() {
                 s.versions[k] = slot.version;
             }
             self.status.publish(s)?;
             self.status_dirty = false;
         }
-        let Some(setup) = self.setup.latest().copied() else { return Ok(()) };
+        let Some(setup) = self.setup.latest().copied() else {
+            return Ok(());
+        };
         let new_obs = self.observation.recv();
         if setup.controller == 0 || Phase::from_u64(setup.phase) != Some(Phase::Evaluate) {
             return Ok(());
         }
         let Some(slot) = self.slots.get_mut(setup.controller as usize - 1) else {
-            return Err(ActorError::failed(format!("setup names model {} of {}", setup.controller, self.slots.len())));
+            return Err(ActorError::failed(format!(
+                "setup names model {} of {}",
+                setup.controller,
+                self.slots.len()
+            )));
         };
         let Some(obs) = new_obs else { return Ok(()) };
-        if obs.visible == 1 && obs.r.iter().all(|v| v.is_finite()) {
-            self.last_error = Some(error_of(&obs.r));
+        if !(obs.visible == 1 && obs.r.iter().all(|v| v.is_finite())) {
+            // Blind: stop rather than act on an old error.
+            let stop = match slot.spec.output {
+                OutputKind::Cartesian => Command::new(CommandMode::Cartesian, &[0.0; 3]),
+                OutputKind::Motor => Command::new(CommandMode::Velocity, &[0.0; MOTORS]),
+            };
+            self.command.publish(stop)?;
+            return Ok(());
         }
-        let Some(e) = self.last_error else { return Ok(()) };
+        let e = error_of(&obs.r);
         let l = slot.spec.regressor;
         if slot.regressor.is_empty() {
             slot.regressor.resize(l, e);
@@ -168,17 +208,22 @@ impl Actor for Policy {
             slot.regressor.rotate_left(1);
             slot.regressor[l - 1] = e;
         }
-        let Some(engine) = &mut slot.engine else { return Ok(()) };
+        let Some(engine) = &mut slot.engine else {
+            return Ok(());
+        };
         let started = Instant::now();
         let mut out = [0.0; MOTORS];
         engine.forward(&slot.regressor, &mut out);
-        ctx.metrics().record(&slot.metric, started.elapsed().as_secs_f64());
+        ctx.metrics()
+            .record(&slot.metric, started.elapsed().as_secs_f64());
         let cmd = match slot.spec.output {
             OutputKind::Cartesian => Command::new(CommandMode::Cartesian, &out[..3]),
             OutputKind::Motor => Command::new(CommandMode::Velocity, &out),
         };
         if !cmd.as_slice().iter().all(|v| v.is_finite()) {
-            return Err(ActorError::failed("the policy produced a non-finite action; not sent"));
+            return Err(ActorError::failed(
+                "the policy produced a non-finite action; not sent",
+            ));
         }
         self.command.publish(cmd)?;
         Ok(())
@@ -188,7 +233,6 @@ impl Actor for Policy {
         for s in &mut self.slots {
             s.regressor.clear();
         }
-        self.last_error = None;
         self.observation.clear();
     }
 }

@@ -36,7 +36,8 @@ impl SetResult {
         if self.episodes.is_empty() {
             return 0.0;
         }
-        100.0 * self.episodes.iter().filter(|e| e.success).count() as f64 / self.episodes.len() as f64
+        100.0 * self.episodes.iter().filter(|e| e.success).count() as f64
+            / self.episodes.len() as f64
     }
 
     fn successes(&self) -> impl Iterator<Item = &EpisodeResult> {
@@ -45,7 +46,11 @@ impl SetResult {
 
     fn mean(&self, f: impl Fn(&EpisodeResult) -> f64) -> f64 {
         let v: Vec<f64> = self.successes().map(f).collect();
-        if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 }
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
     }
 
     /// Mean steps of the successful episodes.
@@ -81,7 +86,11 @@ pub fn paper_row(label: &str, noise: f64) -> Option<(f64, f64, f64, f64)> {
 }
 
 fn cell(ours: f64, paper: Option<f64>, digits: usize) -> String {
-    let ours = if ours.is_nan() { "—".to_owned() } else { format!("{ours:.digits$}") };
+    let ours = if ours.is_nan() {
+        "—".to_owned()
+    } else {
+        format!("{ours:.digits$}")
+    };
     match paper {
         Some(p) if !p.is_nan() => format!("{ours} ({p:.digits$})"),
         _ => ours,
@@ -91,28 +100,50 @@ fn cell(ours: f64, paper: Option<f64>, digits: usize) -> String {
 /// The table as Markdown.
 pub fn table(sets: &[SetResult], step_s: f64) -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "H2Arm study (simulated) — the paper's numbers in parentheses");
-    let _ = writeln!(s, "time = steps × {step_s} s of simulated motion + the controller's measured decision time\n");
+    let _ = writeln!(
+        s,
+        "H2Arm study (simulated) — the paper's numbers in parentheses"
+    );
+    let _ = writeln!(
+        s,
+        "time = steps × {step_s} s of simulated motion + the controller's measured decision time\n"
+    );
     let _ = writeln!(
         s,
         "| controller | noise w | episodes | success % | avg steps | avg time [s] | avg time/step [s] | decision [ms/step] | success by corner |"
     );
     let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|---:|---|");
-    for set in sets {
+    for set in sets.iter().filter(|s| !s.episodes.is_empty()) {
         let p = set.paper;
-        let corners: Vec<String> = set.per_corner().iter().map(|(c, k, n)| format!("Ref{c} {k}/{n}")).collect();
+        let corners: Vec<String> = set
+            .per_corner()
+            .iter()
+            .map(|(c, k, n)| format!("Ref{c} {k}/{n}"))
+            .collect();
         let decision_ms = set.mean(|e| 1e3 * e.compute / (e.steps.max(1) as f64));
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             set.label,
-            if set.noise == 0.0 { "no".to_owned() } else { format!("{}", set.noise) },
+            if set.noise == 0.0 {
+                "no".to_owned()
+            } else {
+                format!("{}", set.noise)
+            },
             set.episodes.len(),
             cell(set.success_rate(), p.map(|p| p.0), 1),
             cell(set.mean_steps(), p.map(|p| p.1), 2),
             cell(set.mean(|e| e.time), p.map(|p| p.2), 2),
-            cell(set.mean(|e| e.time / e.steps.max(1) as f64), p.map(|p| p.3), 2),
-            if decision_ms.is_nan() { "—".to_owned() } else { format!("{decision_ms:.3}") },
+            cell(
+                set.mean(|e| e.time / e.steps.max(1) as f64),
+                p.map(|p| p.3),
+                2
+            ),
+            if decision_ms.is_nan() {
+                "—".to_owned()
+            } else {
+                format!("{decision_ms:.3}")
+            },
             corners.join(", "),
         );
     }
@@ -125,13 +156,29 @@ mod tests {
 
     #[test]
     fn the_table_shows_ours_next_to_the_paper() {
-        let e = |corner, success, steps| EpisodeResult { corner, success, steps, time: steps as f64 * 0.4, compute: 0.0 };
-        let set = SetResult { label: "CDL".into(), noise: 0.0, paper: paper_row("CDL", 0.0), episodes: vec![e(1, true, 10), e(3, false, 100)] };
+        let e = |corner, success, steps| EpisodeResult {
+            corner,
+            success,
+            steps,
+            time: steps as f64 * 0.4,
+            compute: 0.0,
+        };
+        let set = SetResult {
+            label: "CDL".into(),
+            noise: 0.0,
+            paper: paper_row("CDL", 0.0),
+            episodes: vec![e(1, true, 10), e(3, false, 100)],
+        };
         assert_eq!(set.success_rate(), 50.0);
         assert_eq!(set.mean_steps(), 10.0);
         assert_eq!(set.per_corner(), vec![(1, 1, 1), (3, 0, 1)]);
         let t = table(&[set], 0.4);
-        assert!(t.contains("| CDL | no | 2 | 50.0 (100.0) | 10.00 (18.25) | 4.00 (6.98) | 0.40 (0.38) |"), "{t}");
+        assert!(
+            t.contains(
+                "| CDL | no | 2 | 50.0 (100.0) | 10.00 (18.25) | 4.00 (6.98) | 0.40 (0.38) |"
+            ),
+            "{t}"
+        );
         assert!(t.contains("Ref1 1/1, Ref3 0/1"), "{t}");
     }
 }

@@ -4,7 +4,7 @@
 //!    trajectories without injected noise and `noisy` ones with noise (scales taken in turn
 //!    from `noise_scales`), or `max_attempts` episodes ran. The trainer records them.
 //! 2. **Train**: the study asks the trainer for a training run and waits until the policy
-//!    reports weights for every model.
+//!    reports weights for every model (skipped when there are no models or no trajectories).
 //! 3. **Evaluate**: each set of `evaluate` (a controller — `bsp` or a model name — and a noise
 //!    scale) runs its episodes with start corners cycling Ref1..Ref4.
 //! 4. **Done**: the table is printed and the run asked to stop.
@@ -15,7 +15,10 @@
 //! the controller measured (run metrics `decision.*`), which is what makes BSP's cost show.
 
 use runtime_core::message::{EpisodeEvent, EpisodePhase};
-use runtime_core::{Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports, Time};
+use runtime_core::{
+    Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
+    Time,
+};
 use serde::Deserialize;
 
 use super::gru::ModelSpec;
@@ -94,27 +97,44 @@ mod d {
 
 impl Params for StudyParams {
     fn validate(&self) -> Result<(), ParamError> {
-        check_models(&self.models)?;
+        if !self.models.is_empty() {
+            check_models(&self.models)?;
+        }
         let c = &self.collect;
         if c.corners.is_empty() || c.corners.iter().any(|k| !(1..=4).contains(k)) {
-            return Err(ParamError::new("collect.corners", "expected corners in 1..=4"));
+            return Err(ParamError::new(
+                "collect.corners",
+                "expected corners in 1..=4",
+            ));
         }
         if c.noisy > 0 && c.noise_scales.is_empty() {
-            return Err(ParamError::new("collect.noise_scales", "noisy trajectories need at least one noise scale"));
+            return Err(ParamError::new(
+                "collect.noise_scales",
+                "noisy trajectories need at least one noise scale",
+            ));
         }
         for (i, w) in c.noise_scales.iter().enumerate() {
             ParamError::non_negative(&format!("collect.noise_scales.{i}"), *w)?;
         }
         if c.max_attempts < c.noise_free + c.noisy {
-            return Err(ParamError::new("collect.max_attempts", "must allow at least noise_free + noisy episodes"));
+            return Err(ParamError::new(
+                "collect.max_attempts",
+                "must allow at least noise_free + noisy episodes",
+            ));
         }
         for (i, set) in self.evaluate.iter().enumerate() {
             if set.controller != "bsp" && !self.models.iter().any(|m| m.name == set.controller) {
-                return Err(ParamError::new(format!("evaluate.{i}.controller"), format!("`{}` is neither `bsp` nor a model", set.controller)));
+                return Err(ParamError::new(
+                    format!("evaluate.{i}.controller"),
+                    format!("`{}` is neither `bsp` nor a model", set.controller),
+                ));
             }
             ParamError::non_negative(&format!("evaluate.{i}.noise"), set.noise)?;
             if set.episodes == 0 {
-                return Err(ParamError::new(format!("evaluate.{i}.episodes"), "expected at least 1"));
+                return Err(ParamError::new(
+                    format!("evaluate.{i}.episodes"),
+                    "expected at least 1",
+                ));
             }
         }
         if self.step_limit == 0 {
@@ -162,7 +182,11 @@ pub struct Study {
 
 impl Study {
     fn controller_index(&self, name: &str) -> u64 {
-        self.p.models.iter().position(|m| m.name == name).map_or(0, |i| i as u64 + 1)
+        self.p
+            .models
+            .iter()
+            .position(|m| m.name == name)
+            .map_or(0, |i| i as u64 + 1)
     }
 
     fn metric_key(&self, controller: u64) -> String {
@@ -172,7 +196,14 @@ impl Study {
         }
     }
 
-    fn begin(&mut self, ctx: &mut Context, phase: Phase, corner: u64, controller: u64, noise: f64) -> Result<(), ActorError> {
+    fn begin(
+        &mut self,
+        ctx: &mut Context,
+        phase: Phase,
+        corner: u64,
+        controller: u64,
+        noise: f64,
+    ) -> Result<(), ActorError> {
         let setup = EpisodeSetup {
             episode: self.next_episode,
             phase: phase as u64,
@@ -186,7 +217,13 @@ impl Study {
         self.next_episode += 1;
         self.setup_out.publish(setup)?;
         ctx.request_reset();
-        self.running = Some(Running { setup, reset_at: ctx.now(), started: false, steps: 0, compute_start: 0.0 });
+        self.running = Some(Running {
+            setup,
+            reset_at: ctx.now(),
+            started: false,
+            steps: 0,
+            compute_start: 0.0,
+        });
         Ok(())
     }
 
@@ -194,25 +231,53 @@ impl Study {
         let c = self.p.collect.clone();
         let (free, noisy) = self.collected;
         if (free >= c.noise_free && noisy >= c.noisy) || self.attempts >= c.max_attempts {
-            tracing::info!("collection done: {free} noise-free and {noisy} noisy trajectories in {} episodes", self.attempts);
+            tracing::info!(
+                "collection done: {free} noise-free and {noisy} noisy trajectories in {} episodes",
+                self.attempts
+            );
+            if self.p.models.is_empty() || free + noisy == 0 {
+                tracing::info!("nothing to train; evaluating");
+                return self.next_evaluate(ctx, 0, 0);
+            }
             self.train_request += 1;
             self.stage = Stage::Train { since: ctx.now() };
             self.running = None;
-            let setup = EpisodeSetup { episode: self.next_episode, phase: Phase::Train as u64, train_request: self.train_request, ..Default::default() };
+            let setup = EpisodeSetup {
+                episode: self.next_episode,
+                phase: Phase::Train as u64,
+                train_request: self.train_request,
+                ..Default::default()
+            };
+            self.next_episode += 1;
             self.setup_out.publish(setup)?;
             return Ok(());
         }
         let corner = c.corners[self.attempts % c.corners.len()];
-        let noise = if free < c.noise_free { 0.0 } else { c.noise_scales[noisy % c.noise_scales.len()] };
+        let noise = if free < c.noise_free {
+            0.0
+        } else {
+            c.noise_scales[noisy % c.noise_scales.len()]
+        };
         self.attempts += 1;
         self.begin(ctx, Phase::Collect, corner, 0, noise)
     }
 
-    fn next_evaluate(&mut self, ctx: &mut Context, set: usize, done: usize) -> Result<(), ActorError> {
+    fn next_evaluate(
+        &mut self,
+        ctx: &mut Context,
+        set: usize,
+        done: usize,
+    ) -> Result<(), ActorError> {
         let Some(s) = self.p.evaluate.get(set).cloned() else {
             self.stage = Stage::Done;
             self.running = None;
-            let setup = EpisodeSetup { episode: self.next_episode, phase: Phase::Done as u64, train_request: self.train_request, ..Default::default() };
+            let setup = EpisodeSetup {
+                episode: self.next_episode,
+                phase: Phase::Done as u64,
+                train_request: self.train_request,
+                ..Default::default()
+            };
+            self.next_episode += 1;
             self.setup_out.publish(setup)?;
             return Ok(());
         };
@@ -220,17 +285,52 @@ impl Study {
             return self.next_evaluate(ctx, set + 1, 0);
         }
         if done == 0 {
-            self.sets.push(SetResult { label: s.label.clone(), noise: s.noise, paper: paper_row(&s.label, s.noise), episodes: Vec::new() });
+            self.sets.push(SetResult {
+                label: s.label.clone(),
+                noise: s.noise,
+                paper: paper_row(&s.label, s.noise),
+                episodes: Vec::new(),
+            });
         }
         self.stage = Stage::Evaluate { set, done };
-        let controller = if s.controller == "bsp" { 0 } else { self.controller_index(&s.controller) };
-        self.begin(ctx, Phase::Evaluate, done as u64 % 4 + 1, controller, s.noise)
+        let controller = if s.controller == "bsp" {
+            0
+        } else {
+            self.controller_index(&s.controller)
+        };
+        self.begin(
+            ctx,
+            Phase::Evaluate,
+            done as u64 % 4 + 1,
+            controller,
+            s.noise,
+        )
     }
 
-    fn finish(&mut self, ctx: &mut Context, run: Running, success: bool, error: f64) -> Result<(), ActorError> {
-        let compute = ctx.metrics().get(&self.metric_key(run.setup.controller)).map_or(0.0, |m| m.sum) - run.compute_start;
-        let result = EpisodeResult { corner: run.setup.corner, success, steps: run.steps, time: run.steps as f64 * STEP_S + compute, compute };
-        let phase = if success { EpisodePhase::Succeeded } else { EpisodePhase::TimedOut };
+    fn finish(
+        &mut self,
+        ctx: &mut Context,
+        run: Running,
+        success: bool,
+        error: f64,
+    ) -> Result<(), ActorError> {
+        let compute = ctx
+            .metrics()
+            .get(&self.metric_key(run.setup.controller))
+            .map_or(0.0, |m| m.sum)
+            - run.compute_start;
+        let result = EpisodeResult {
+            corner: run.setup.corner,
+            success,
+            steps: run.steps,
+            time: run.steps as f64 * STEP_S + compute,
+            compute,
+        };
+        let phase = if success {
+            EpisodePhase::Succeeded
+        } else {
+            EpisodePhase::TimedOut
+        };
         self.events.publish(EpisodeEvent {
             episode: run.setup.episode,
             phase: phase as u32,
@@ -265,7 +365,11 @@ impl Study {
                     }
                 }
                 let (c, f, n) = (&self.p.collect, self.collected.0, self.collected.1);
-                tracing::info!("[collect] {f}/{} noise-free, {n}/{} noisy", c.noise_free, c.noisy);
+                tracing::info!(
+                    "[collect] {f}/{} noise-free, {n}/{} noisy",
+                    c.noise_free,
+                    c.noisy
+                );
                 self.next_collect(ctx)
             }
             Stage::Evaluate { set, done } => {
@@ -273,7 +377,12 @@ impl Study {
                     last.episodes.push(result);
                 }
                 let total: usize = self.p.evaluate.iter().map(|s| s.episodes).sum();
-                let finished: usize = self.p.evaluate[..set].iter().map(|s| s.episodes).sum::<usize>() + done + 1;
+                let finished: usize = self.p.evaluate[..set]
+                    .iter()
+                    .map(|s| s.episodes)
+                    .sum::<usize>()
+                    + done
+                    + 1;
                 tracing::info!("[evaluate] {finished}/{total} episodes");
                 self.next_evaluate(ctx, set, done + 1)
             }
@@ -291,14 +400,19 @@ impl Actor for Study {
     type Params = StudyParams;
     const PORTS: &'static [PortSpec] = &[
         PortSpec::queue::<BlobObservation>("observation", 8, "camera measurements"),
-        PortSpec::latest::<ModelStatus>("status", "the policy's model versions"),
+        PortSpec::latest::<ModelStatus>("status", "the policy's model versions").optional(),
         PortSpec::output::<EpisodeSetup>("setup", "the conditions of each episode"),
         PortSpec::output::<EpisodeEvent>("episode", "episode outcomes"),
     ];
 
     fn build(p: StudyParams, ports: &mut Ports) -> Result<Self, BuildError> {
         let sets = vec![
-            SetResult { label: "BSP (training)".into(), noise: 0.0, paper: paper_row("BSP (training)", 0.0), episodes: Vec::new() },
+            SetResult {
+                label: "BSP (training)".into(),
+                noise: 0.0,
+                paper: paper_row("BSP (training)", 0.0),
+                episodes: Vec::new(),
+            },
             SetResult {
                 label: "BSP (training)".into(),
                 noise: p.collect.noise_scales.first().copied().unwrap_or(0.035),
@@ -338,24 +452,39 @@ impl Actor for Study {
         while let Some(obs) = self.observation.recv() {
             if let Stage::Train { since } = self.stage {
                 let want = self.train_request;
-                let ready = self.status.latest().is_some_and(|s| (0..self.p.models.len()).all(|k| s.versions[k] >= want));
+                let ready = self
+                    .status
+                    .latest()
+                    .is_some_and(|s| (0..self.p.models.len()).all(|k| s.versions[k] >= want));
                 if ready {
                     tracing::info!("policies trained; evaluating");
                     self.next_evaluate(ctx, 0, 0)?;
                 } else if ctx.now().since(since).as_secs_f64() > self.p.training_timeout_s {
-                    tracing::error!("no trained weights after {} s; skipping the evaluation", self.p.training_timeout_s);
+                    tracing::error!(
+                        "no trained weights after {} s; skipping the evaluation",
+                        self.p.training_timeout_s
+                    );
                     self.next_evaluate(ctx, usize::MAX, 0)?;
                 }
                 continue;
             }
-            let Some(mut run) = self.running else { continue };
+            let Some(mut run) = self.running else {
+                continue;
+            };
             if obs.header.stamp_ns <= run.reset_at.as_nanos() {
                 continue; // from before the reset
             }
-            let error = if obs.visible == 1 { norm(&error_of(&obs.r)) } else { f64::INFINITY };
+            let error = if obs.visible == 1 {
+                norm(&error_of(&obs.r))
+            } else {
+                f64::INFINITY
+            };
             if !run.started {
                 run.started = true;
-                run.compute_start = ctx.metrics().get(&self.metric_key(run.setup.controller)).map_or(0.0, |m| m.sum);
+                run.compute_start = ctx
+                    .metrics()
+                    .get(&self.metric_key(run.setup.controller))
+                    .map_or(0.0, |m| m.sum);
                 self.events.publish(EpisodeEvent {
                     episode: run.setup.episode,
                     phase: EpisodePhase::Started as u32,

@@ -8,7 +8,7 @@
 //! **Training** runs when the study bumps `train_request`: every model is fitted
 //! ([`bc::train`]), saved as safetensors under `out_dir` (if set) and published as a weights
 //! blob to the policy. In deterministic mode its duration is modelled as
-//! `samples × epochs × models × cost_per_sample_us`; the weights are deterministic too (seeded
+//! `Σ over models of samples × epochs × cost_per_sample_us`; the weights are deterministic too (seeded
 //! initialisation and shuffling).
 
 use std::collections::BTreeMap;
@@ -16,7 +16,10 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use runtime_core::message::{Blob, Command, CommandMode, EpisodeEvent, EpisodePhase};
-use runtime_core::{Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports, Time};
+use runtime_core::{
+    Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
+    Time,
+};
 use serde::Deserialize;
 
 use super::bc::{self, Step, TrainConfig};
@@ -35,6 +38,10 @@ pub struct TrainerParams {
     /// Training settings.
     #[serde(default)]
     pub training: TrainConfig,
+    /// Epochs for particular models instead of `training.epochs` (big models converge sooner
+    /// and cost more per epoch).
+    #[serde(default)]
+    pub epochs: BTreeMap<String, usize>,
     /// Where to save the weights (`<out_dir>/<model>.safetensors`); none: not saved.
     #[serde(default)]
     pub out_dir: Option<PathBuf>,
@@ -52,11 +59,26 @@ impl Params for TrainerParams {
         check_models(&self.models)?;
         let t = &self.training;
         if t.epochs == 0 || t.batch_size == 0 {
-            return Err(ParamError::new("training", "epochs and batch_size must be at least 1"));
+            return Err(ParamError::new(
+                "training",
+                "epochs and batch_size must be at least 1",
+            ));
         }
         ParamError::positive("training.learning_rate", t.learning_rate)?;
+        ParamError::non_negative("training.weight_decay", t.weight_decay)?;
         if !(0.0 < t.validation_fraction && t.validation_fraction < 0.5) {
-            return Err(ParamError::new("training.validation_fraction", "expected a fraction in (0, 0.5)"));
+            return Err(ParamError::new(
+                "training.validation_fraction",
+                "expected a fraction in (0, 0.5)",
+            ));
+        }
+        for (name, e) in &self.epochs {
+            if !self.models.iter().any(|m| &m.name == name) || *e == 0 {
+                return Err(ParamError::new(
+                    format!("epochs.{name}"),
+                    "names no model, or is zero",
+                ));
+            }
         }
         ParamError::non_negative("cost_per_sample_us", self.cost_per_sample_us)
     }
@@ -82,25 +104,44 @@ pub struct Trainer {
 
 impl Trainer {
     fn record(&mut self, setup: &EpisodeSetup) {
-        let Some(obs) = self.observation.latest().copied() else { return };
+        let Some(obs) = self.observation.latest().copied() else {
+            return;
+        };
         if self.last_obs == Some(Time(obs.header.stamp_ns)) || obs.visible != 1 {
             return;
         }
-        let (Some(teacher), Some(motors)) = (self.teacher.latest().copied(), self.motors.latest().copied()) else { return };
+        let (Some(teacher), Some(motors)) = (
+            self.teacher.latest().copied(),
+            self.motors.latest().copied(),
+        ) else {
+            return;
+        };
         let step_ns = (STEP_S * 1e9) as u64;
-        let this_step = |c: &Command| c.header.stamp_ns >= obs.header.stamp_ns && c.header.stamp_ns < obs.header.stamp_ns + step_ns;
-        if !this_step(&teacher) || !this_step(&motors) || motors.header.stamp_ns < teacher.header.stamp_ns {
+        let this_step = |c: &Command| {
+            c.header.stamp_ns >= obs.header.stamp_ns
+                && c.header.stamp_ns < obs.header.stamp_ns + step_ns
+        };
+        if !this_step(&teacher)
+            || !this_step(&motors)
+            || motors.header.stamp_ns < teacher.header.stamp_ns
+        {
             return;
         }
         let (eta, u) = (teacher.as_slice(), motors.as_slice());
         if teacher.mode != CommandMode::Cartesian as u32 || eta.len() != 3 || u.len() != MOTORS {
             return;
         }
-        if eta.iter().all(|v| *v == 0.0) || !eta.iter().chain(u).chain(&obs.r).all(|v| v.is_finite()) {
+        if eta.iter().all(|v| *v == 0.0)
+            || !eta.iter().chain(u).chain(&obs.r).all(|v| v.is_finite())
+        {
             return; // the teacher was holding still, or something is broken
         }
         self.last_obs = Some(Time(obs.header.stamp_ns));
-        let mut step = Step { error: error_of(&obs.r), eta: [eta[0], eta[1], eta[2]], motors: [0.0; MOTORS] };
+        let mut step = Step {
+            error: error_of(&obs.r),
+            eta: [eta[0], eta[1], eta[2]],
+            motors: [0.0; MOTORS],
+        };
         step.motors.copy_from_slice(u);
         self.recording.entry(setup.episode).or_default().push(step);
     }
@@ -108,11 +149,27 @@ impl Trainer {
     fn train_all(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
         self.version += 1;
         let samples: usize = self.trajectories.iter().map(Vec::len).sum();
-        tracing::info!(trajectories = self.trajectories.len(), samples, "training {} models", self.p.models.len());
+        tracing::info!(
+            trajectories = self.trajectories.len(),
+            samples,
+            "training {} models",
+            self.p.models.len()
+        );
+        let mut micros = 0.0;
         for spec in self.p.models.clone() {
-            let epochs = self.p.training.epochs;
+            let epochs = self
+                .p
+                .epochs
+                .get(&spec.name)
+                .copied()
+                .unwrap_or(self.p.training.epochs);
+            let config = TrainConfig {
+                epochs,
+                ..self.p.training.clone()
+            };
+            micros += samples as f64 * epochs as f64 * self.p.cost_per_sample_us;
             let name = spec.name.clone();
-            let (net, report) = bc::train(&spec, &self.trajectories, &self.p.training, ctx.rng(), |epoch, loss, val| {
+            let (net, report) = bc::train(&spec, &self.trajectories, &config, ctx.rng(), |epoch, loss, val| {
                 if epoch == 1 || epoch % 10 == 0 || epoch == epochs {
                     tracing::info!(model = %name, "epoch {epoch}/{epochs}: loss {loss:.4}, validation {val:.4}");
                 }
@@ -126,7 +183,8 @@ impl Trainer {
                 .map_err(|e| ActorError::Source(Box::new(e)))?;
             if let Some(dir) = &self.p.out_dir {
                 let path = dir.join(format!("{}.safetensors", spec.name));
-                let written = std::fs::create_dir_all(dir).and_then(|()| std::fs::write(&path, &bytes));
+                let written =
+                    std::fs::create_dir_all(dir).and_then(|()| std::fs::write(&path, &bytes));
                 match written {
                     Ok(()) => tracing::info!("saved {}", path.display()),
                     Err(e) => tracing::warn!("could not save {}: {e}", path.display()),
@@ -134,7 +192,6 @@ impl Trainer {
             }
             self.weights.publish(Blob::new("safetensors", bytes))?;
         }
-        let micros = samples as f64 * self.p.training.epochs as f64 * self.p.models.len() as f64 * self.p.cost_per_sample_us;
         self.busy = Duration::from_secs_f64(micros * 1e-6);
         Ok(())
     }
@@ -145,7 +202,7 @@ impl Actor for Trainer {
     const PORTS: &'static [PortSpec] = &[
         PortSpec::latest::<BlobObservation>("observation", "camera measurements"),
         PortSpec::latest::<Command>("teacher", "the teacher's η*"),
-        PortSpec::latest::<Command>("motors", "the LLC's motor speeds u*"),
+        PortSpec::latest::<Command>("motors", "the LLC's reference motor speeds u*"),
         PortSpec::latest::<EpisodeSetup>("setup", "what to record, when to train"),
         PortSpec::queue::<EpisodeEvent>("episodes", 64, "episode outcomes from the study"),
         PortSpec::blob_output("weights", "trained weights, safetensors"),
@@ -172,13 +229,20 @@ impl Actor for Trainer {
     fn tick(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
         self.busy = Duration::ZERO;
         while let Some(ev) = self.events.recv() {
-            let Some(steps) = self.recording.remove(&ev.episode) else { continue };
+            let Some(steps) = self.recording.remove(&ev.episode) else {
+                continue;
+            };
             if ev.phase == EpisodePhase::Succeeded as u32 && !steps.is_empty() {
                 self.trajectories.push(steps);
             }
         }
-        let Some(setup) = self.setup.latest().copied() else { return Ok(()) };
-        if setup.record == 1 && setup.controller == 0 && Phase::from_u64(setup.phase) == Some(Phase::Collect) {
+        let Some(setup) = self.setup.latest().copied() else {
+            return Ok(());
+        };
+        if setup.record == 1
+            && setup.controller == 0
+            && Phase::from_u64(setup.phase) == Some(Phase::Collect)
+        {
             self.record(&setup);
         }
         if setup.train_request > self.trained_request {

@@ -24,7 +24,11 @@ pub struct Summary {
 impl Summary {
     /// The mean (zero when empty).
     pub fn mean(&self) -> f64 {
-        if self.count == 0 { 0.0 } else { self.sum / self.count as f64 }
+        if self.count == 0 {
+            0.0
+        } else {
+            self.sum / self.count as f64
+        }
     }
 }
 
@@ -38,7 +42,11 @@ impl Metrics {
     /// Adds `value` to the summary named `name`.
     pub fn record(&self, name: &str, value: f64) {
         let mut values = self.values.lock().unwrap_or_else(PoisonError::into_inner);
-        let s = values.entry(name.to_owned()).or_insert(Summary { min: f64::INFINITY, max: f64::NEG_INFINITY, ..Default::default() });
+        let s = values.entry(name.to_owned()).or_insert(Summary {
+            min: f64::INFINITY,
+            max: f64::NEG_INFINITY,
+            ..Default::default()
+        });
         s.count += 1;
         s.sum += value;
         s.min = s.min.min(value);
@@ -47,11 +55,18 @@ impl Metrics {
 
     /// The summary named `name`, if anything was recorded under it.
     pub fn get(&self, name: &str) -> Option<Summary> {
-        self.values.lock().unwrap_or_else(PoisonError::into_inner).get(name).copied()
+        self.values
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .get(name)
+            .copied()
     }
 
     /// Every summary, by name.
     pub fn all(&self) -> BTreeMap<String, Summary> {
-        self.values.lock().unwrap_or_else(PoisonError::into_inner).clone()
+        self.values
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
     }
 }

@@ -129,7 +129,9 @@ pub fn propagate(cov: &M3, u: &V3, next: &V3, cfg: &PlannerConfig, injected: f64
     let mut out = gamma;
     for c in 0..3 {
         let col = [gamma[0][c], gamma[1][c], gamma[2][c]];
-        let Some(x) = solve3(&s, &col) else { return gamma };
+        let Some(x) = solve3(&s, &col) else {
+            return gamma;
+        };
         for row in 0..3 {
             out[row][c] -= (0..3).map(|k| gamma[row][k] * x[k]).sum::<f64>();
         }
@@ -182,7 +184,11 @@ pub fn plan(m0: &V3, cov0: &M3, cfg: &PlannerConfig, injected: f64) -> PlanResul
     let mut w = Vec::with_capacity(3 * n);
     for k in 1..=n {
         let travelled = (k as f64 * cfg.step_max * 0.9).min(dist);
-        let f = if dist > 0.0 { 1.0 - travelled / dist } else { 0.0 };
+        let f = if dist > 0.0 {
+            1.0 - travelled / dist
+        } else {
+            0.0
+        };
         w.extend(m0.iter().map(|x| x * f));
     }
     let eval = |w: &[f64]| cost(m0, cov0, w, cfg, injected).0;
@@ -254,29 +260,48 @@ mod tests {
         let m0 = [0.09, -0.07, 0.13];
         let p = plan(&m0, &cov(1e-4), &cfg, 0.0);
         let last = p.waypoints.last().expect("waypoints");
-        assert!(last.iter().map(|x| x * x).sum::<f64>().sqrt() < 0.01, "ends near the goal: {last:?}");
+        assert!(
+            last.iter().map(|x| x * x).sum::<f64>().sqrt() < 0.01,
+            "ends near the goal: {last:?}"
+        );
         let mut prev = m0;
         for w in &p.waypoints {
-            let step = ((w[0] - prev[0]).powi(2) + (w[1] - prev[1]).powi(2) + (w[2] - prev[2]).powi(2)).sqrt();
+            let step =
+                ((w[0] - prev[0]).powi(2) + (w[1] - prev[1]).powi(2) + (w[2] - prev[2]).powi(2))
+                    .sqrt();
             assert!(step <= cfg.step_max * 1.05, "step {step}");
             prev = *w;
         }
-        let straight = cost(&m0, &cov(1e-4), &{
-            let mut w = Vec::new();
-            for k in 1..=cfg.horizon {
-                let f = (1.0 - k as f64 * 0.045 / 0.18).max(0.0);
-                w.extend(m0.iter().map(|x| x * f));
-            }
-            w
-        }, &cfg, 0.0);
-        assert!(p.cost <= straight.0, "optimised cost {} vs straight line {}", p.cost, straight.0);
+        let straight = cost(
+            &m0,
+            &cov(1e-4),
+            &{
+                let mut w = Vec::new();
+                for k in 1..=cfg.horizon {
+                    let f = (1.0 - k as f64 * 0.045 / 0.18).max(0.0);
+                    w.extend(m0.iter().map(|x| x * f));
+                }
+                w
+            },
+            &cfg,
+            0.0,
+        );
+        assert!(
+            p.cost <= straight.0,
+            "optimised cost {} vs straight line {}",
+            p.cost,
+            straight.0
+        );
     }
 
     #[test]
     fn observing_reduces_uncertainty_and_noise_raises_it() {
         let cfg = PlannerConfig::default();
         let c = propagate(&cov(1e-2), &[0.0; 3], &[0.0; 3], &cfg, 0.0);
-        assert!(trace(&c) < 3e-2, "a good observation shrinks the covariance");
+        assert!(
+            trace(&c) < 3e-2,
+            "a good observation shrinks the covariance"
+        );
         let noisy = propagate(&cov(1e-2), &[0.0; 3], &[0.0; 3], &cfg, 1e-3);
         assert!(trace(&noisy) > trace(&c));
     }

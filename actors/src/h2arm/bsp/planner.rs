@@ -8,7 +8,9 @@
 use std::time::{Duration, Instant};
 
 use runtime_core::message::Belief;
-use runtime_core::{Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports};
+use runtime_core::{
+    Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
+};
 use serde::Deserialize;
 
 use super::belief::{M3, PlannerConfig, plan};
@@ -49,7 +51,10 @@ impl Params for PlannerParams {
     fn validate(&self) -> Result<(), ParamError> {
         let c = &self.config;
         if c.horizon == 0 || c.horizon > MAX_WAYPOINTS {
-            return Err(ParamError::new("config.horizon", format!("expected 1..={MAX_WAYPOINTS}")));
+            return Err(ParamError::new(
+                "config.horizon",
+                format!("expected 1..={MAX_WAYPOINTS}"),
+            ));
         }
         ParamError::positive("config.step_max", c.step_max)?;
         for (f, v) in [
@@ -101,18 +106,30 @@ impl Actor for Planner {
             newest = Some(r);
         }
         let Some(req) = newest else { return Ok(()) };
-        let values = req.mean[..3].iter().chain(req.covariance[..3].iter().flat_map(|r| &r[..3]));
+        let values = req.mean[..3]
+            .iter()
+            .chain(req.covariance[..3].iter().flat_map(|r| &r[..3]));
         if req.dim != 3 || !values.into_iter().all(|v| v.is_finite()) {
-            return Err(ActorError::failed("plan request with a malformed belief refused"));
+            return Err(ActorError::failed(
+                "plan request with a malformed belief refused",
+            ));
         }
         let w = self.setup.latest().map_or(0.0, |s| s.noise_scale);
         let injected = w * w * spectrum_integral(self.p.wind_speed);
         let m0 = [req.mean[0], req.mean[1], req.mean[2]];
-        let cov0: M3 = std::array::from_fn(|r| [req.covariance[r][0], req.covariance[r][1], req.covariance[r][2]]);
+        let cov0: M3 = std::array::from_fn(|r| {
+            [
+                req.covariance[r][0],
+                req.covariance[r][1],
+                req.covariance[r][2],
+            ]
+        });
         let started = Instant::now();
         let result = plan(&m0, &cov0, &self.p.config, injected);
-        ctx.metrics().record("decision.teacher", started.elapsed().as_secs_f64());
-        ctx.metrics().record("bsp.plan_seconds", started.elapsed().as_secs_f64());
+        ctx.metrics()
+            .record("decision.teacher", started.elapsed().as_secs_f64());
+        ctx.metrics()
+            .record("bsp.plan_seconds", started.elapsed().as_secs_f64());
         self.last_iterations = result.iterations;
         let mut out = Plan {
             episode: ctx.episode(),
@@ -122,7 +139,13 @@ impl Actor for Planner {
             cost: result.cost,
             ..Default::default()
         };
-        for (k, (w, t)) in result.waypoints.iter().zip(&result.traces).take(MAX_WAYPOINTS).enumerate() {
+        for (k, (w, t)) in result
+            .waypoints
+            .iter()
+            .zip(&result.traces)
+            .take(MAX_WAYPOINTS)
+            .enumerate()
+        {
             out.waypoints[k] = *w;
             out.covariance_trace[k] = *t;
         }

@@ -10,7 +10,10 @@
 use std::time::{Duration, Instant};
 
 use runtime_core::message::{Belief, Command, CommandMode};
-use runtime_core::{Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports, Time};
+use runtime_core::{
+    Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
+    Time,
+};
 use serde::Deserialize;
 
 use super::belief::lqr_gain;
@@ -96,7 +99,8 @@ impl Tracker {
     }
 
     fn hold(&mut self) -> Result<(), ActorError> {
-        self.command.publish(Command::new(CommandMode::Cartesian, &[0.0; 3]))?;
+        self.command
+            .publish(Command::new(CommandMode::Cartesian, &[0.0; 3]))?;
         Ok(())
     }
 }
@@ -129,10 +133,17 @@ impl Actor for Tracker {
 
     fn tick(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
         let started = Instant::now();
-        let Some(setup) = self.setup.latest().copied() else { return Ok(()) };
+        let Some(setup) = self.setup.latest().copied() else {
+            return Ok(());
+        };
         let driving = setup.controller == 0
-            && matches!(Phase::from_u64(setup.phase), Some(Phase::Collect | Phase::Evaluate));
-        let Some(belief) = self.belief.latest().copied() else { return Ok(()) };
+            && matches!(
+                Phase::from_u64(setup.phase),
+                Some(Phase::Collect | Phase::Evaluate)
+            );
+        let Some(belief) = self.belief.latest().copied() else {
+            return Ok(());
+        };
         if !driving || belief.dim != 3 {
             return Ok(());
         }
@@ -146,7 +157,9 @@ impl Actor for Tracker {
             self.requested = None;
         }
         let retry = Duration::from_secs_f64(self.p.request_retry_s);
-        let stale = self.requested.is_some_and(|(_, at)| ctx.now().since(at) > retry);
+        let stale = self
+            .requested
+            .is_some_and(|(_, at)| ctx.now().since(at) > retry);
         let Some((plan, k)) = self.active else {
             if self.requested.is_none() || stale {
                 self.ask(ctx, &belief)?;
@@ -155,10 +168,18 @@ impl Actor for Tracker {
         };
         let m = [belief.mean[0], belief.mean[1], belief.mean[2]];
         let len = plan.len as usize;
-        let here = if k == 0 { plan.start } else { plan.waypoints[(k - 1).min(len - 1)] };
+        let here = if k == 0 {
+            plan.start
+        } else {
+            plan.waypoints[(k - 1).min(len - 1)]
+        };
         let next = plan.waypoints[k.min(len - 1)];
         let dist = |a: &[f64; 3], b: &[f64; 3]| norm(&[a[0] - b[0], a[1] - b[1], a[2] - b[2]]);
-        let measured = self.observation.latest().filter(|o| o.visible == 1).map(|o| error_of(&o.r));
+        let measured = self
+            .observation
+            .latest()
+            .filter(|o| o.visible == 1)
+            .map(|o| error_of(&o.r));
         let cause = if dist(&m, &here) > self.p.xi_belief {
             Some(0)
         } else if measured.is_some_and(|e| dist(&e, &here) > self.p.xi_error) {
@@ -175,14 +196,17 @@ impl Actor for Tracker {
             self.ask(ctx, &belief)?;
         }
         let gain = lqr_gain(self.p.lqr_q, self.p.lqr_r);
-        let mut eta: [f64; 3] = std::array::from_fn(|i| ((next[i] - here[i]) + gain * (here[i] - m[i])) / STEP_S);
+        let mut eta: [f64; 3] =
+            std::array::from_fn(|i| ((next[i] - here[i]) + gain * (here[i] - m[i])) / STEP_S);
         let speed = norm(&eta);
         if speed > self.p.eta_max {
             eta.iter_mut().for_each(|v| *v *= self.p.eta_max / speed);
         }
         self.active = Some((plan, k + 1));
-        self.command.publish(Command::new(CommandMode::Cartesian, &eta))?;
-        ctx.metrics().record("decision.teacher", started.elapsed().as_secs_f64());
+        self.command
+            .publish(Command::new(CommandMode::Cartesian, &eta))?;
+        ctx.metrics()
+            .record("decision.teacher", started.elapsed().as_secs_f64());
         Ok(())
     }
 

@@ -300,11 +300,18 @@ fn actor_spec(
                     Duration::ZERO
                 }
             };
-            Trigger::Rate { hz: rate.value, period, offset }
+            Trigger::Rate {
+                hz: rate.value,
+                period,
+                offset,
+            }
         }
         (None, Some(on)) => {
             if let Some(o) = &decl.offset_ms {
-                d.push(o.pos, "`offset_ms` applies to periodic actors (`rate_hz`) only");
+                d.push(
+                    o.pos,
+                    "`offset_ms` applies to periodic actors (`rate_hz`) only",
+                );
             }
             if on.value.0.is_empty() {
                 d.push(on.pos, "`on` is empty; name at least one input port");

@@ -1,0 +1,83 @@
+//! The controller's decision time: a BSP plan against one forward pass of the GRU policies,
+//! measured in the same run on the same machine.
+//!
+//! Run: `cargo bench -p actors --bench h2arm_decision`
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use actors::h2arm::bsp::belief::{PlannerConfig, plan};
+use actors::h2arm::gru::{CandleGru, GruInference, ModelSpec, Normalisation, OutputKind};
+use rand::SeedableRng;
+
+fn time<F: FnMut()>(mut f: F, iters: usize) -> f64 {
+    for _ in 0..iters.min(10) {
+        f();
+    }
+    let start = Instant::now();
+    for _ in 0..iters {
+        f();
+    }
+    start.elapsed().as_secs_f64() / iters as f64
+}
+
+fn main() {
+    let cfg = PlannerConfig::default();
+    let starts = [
+        [0.09, -0.07, 0.13],
+        [-0.11, 0.05, 0.10],
+        [0.05, 0.06, 0.15],
+        [-0.04, -0.08, 0.12],
+    ];
+    let cov = [[4e-4, 0.0, 0.0], [0.0, 4e-4, 0.0], [0.0, 0.0, 1e-3]];
+    let mut k = 0;
+    let bsp_plan = time(
+        || {
+            k = (k + 1) % starts.len();
+            black_box(plan(black_box(&starts[k]), &cov, &cfg, 1e-4));
+        },
+        200,
+    );
+    let errors = [
+        [0.09, -0.07, 0.13],
+        [0.08, -0.06, 0.12],
+        [0.07, -0.05, 0.11],
+    ];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let mut rows = Vec::new();
+    for (name, layers, hidden, output) in [
+        ("CDL 2×50", 2, 50, OutputKind::Cartesian),
+        ("MDL 5×500", 5, 500, OutputKind::Motor),
+    ] {
+        let spec = ModelSpec {
+            name: "m".into(),
+            layers,
+            hidden,
+            regressor: 3,
+            output,
+        };
+        let net = CandleGru::new(&spec, &mut rng, &Normalisation::identity(spec.output_dim()))
+            .expect("net");
+        let mut engine = GruInference::new(&spec, net.weights(1).expect("weights"));
+        let mut out = [0.0; 7];
+        let t = time(
+            || engine.forward(black_box(&errors), &mut out),
+            if layers > 2 { 200 } else { 20_000 },
+        );
+        rows.push((name, t));
+    }
+    println!("| controller decision | time per step | BSP plan / this |");
+    println!("|---|---:|---:|");
+    println!(
+        "| BSP: plan (direct transcription, {} waypoints) | {:.3} ms | 1.0× |",
+        cfg.horizon,
+        bsp_plan * 1e3
+    );
+    for (name, t) in rows {
+        println!(
+            "| GRU {name} forward (l = 3) | {:.1} µs | {:.0}× |",
+            t * 1e6,
+            bsp_plan / t
+        );
+    }
+}
