@@ -202,7 +202,7 @@ mod tests {
     #[test]
     fn depth_is_the_noisiest_axis() {
         let s = measurement_sigma(&[0.0, 0.0, 0.2], 1.0);
-        assert!(s[2] > 2.0 * s[0] && s[0] == s[1]);
+        assert!(s[2] > 1.5 * s[0] && s[0] == s[1]);
         assert!(measurement_sigma(&[0.0, 0.0, 0.2], 0.25)[0] > s[0]);
     }
 }

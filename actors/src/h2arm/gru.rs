@@ -228,7 +228,9 @@ impl Weights {
             ("architecture".to_owned(), spec.architecture()),
             ("version".to_owned(), self.version.to_string()),
         ]);
-        Ok(safetensors::serialize(views, Some(meta))?)
+        let mut bytes = safetensors::serialize(views, Some(meta))?;
+        canonical_header(&mut bytes);
+        Ok(bytes)
     }
 }
 
@@ -254,6 +256,32 @@ impl Normalisation {
             output_scale: vec![1.0; outputs],
             output_offset: vec![0.0; outputs],
         }
+    }
+}
+
+/// Rewrites a safetensors header with its JSON keys sorted, in place. `safetensors` writes the
+/// metadata map in hash order, which differs between processes; sorted, the same weights give
+/// the same bytes (and a deterministic run the same trace digest). Same keys and values, so the
+/// compact JSON has the same length and the data offsets stay valid.
+fn canonical_header(bytes: &mut [u8]) {
+    let Some(len) = bytes
+        .get(..8)
+        .map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8])) as usize)
+    else {
+        return;
+    };
+    let Some(header) = bytes.get(8..8 + len) else {
+        return;
+    };
+    let Ok(value) = serde_json::from_slice::<serde_json::Value>(header) else {
+        return;
+    };
+    let Ok(sorted) = serde_json::to_vec(&value) else {
+        return;
+    };
+    let used = header.iter().rposition(|b| *b != b' ').map_or(0, |p| p + 1);
+    if sorted.len() == used {
+        bytes[8..8 + used].copy_from_slice(&sorted);
     }
 }
 
@@ -579,6 +607,10 @@ mod tests {
         let w = net.weights(7).expect("weights");
         let bytes = w.to_safetensors(&spec).expect("serialise");
         assert_eq!(Weights::from_safetensors(&bytes, &spec).expect("read"), w);
+        // The same weights always give the same bytes (metadata order is canonical).
+        for _ in 0..8 {
+            assert_eq!(w.to_safetensors(&spec).expect("serialise"), bytes);
+        }
         // Truncated.
         assert!(matches!(
             Weights::from_safetensors(&bytes[..bytes.len() / 2], &spec),
