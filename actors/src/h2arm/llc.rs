@@ -251,6 +251,83 @@ impl Actor for LowLevelControl {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use runtime_core::actor::RunControl;
+    use runtime_core::transport::inproc::InProcess;
+    use runtime_core::transport::{InputMode, TopicKey, Transport};
+    use runtime_core::{Clock, Message};
+    use std::sync::Arc;
+
+    #[test]
+    fn the_watchdog_stops_the_motors_when_commands_stop() {
+        let (t, clock) = (InProcess::new(), Clock::sim());
+        let key = |a: &str, p: &str| TopicKey::new("t", a, p);
+        let inputs = [
+            ("teacher", key("tracker", "command")),
+            ("setup", key("study", "setup")),
+            ("observation", key("camera", "observation")),
+        ];
+        let mut ports = Ports::for_test(
+            "t",
+            "llc",
+            LowLevelControl::PORTS,
+            &inputs,
+            t.clone(),
+            clock.clone(),
+        );
+        let params: LlcParams = serde_json::from_str("{}").expect("defaults");
+        let mut llc = LowLevelControl::build(params, &mut ports).expect("build");
+        let mut motors = t
+            .subscriber::<Command>(&key("llc", "motors"), InputMode::Latest, None)
+            .expect("sub");
+        let mut teacher = t
+            .publisher::<Command>(&key("tracker", "command"))
+            .expect("pub");
+        let mut ctx = Context::new(
+            "llc",
+            1,
+            clock.clone(),
+            None,
+            Arc::new(RunControl::default()),
+        );
+        let mut cmd = Command::new(CommandMode::Cartesian, &[0.05, 0.0, 0.0]);
+        cmd.header_mut().stamp_ns = 0;
+        teacher.send(&cmd).expect("send");
+        let mut obs = t
+            .publisher::<BlobObservation>(&key("camera", "observation"))
+            .expect("pub");
+        obs.send(&BlobObservation {
+            r: [0.05, 0.0, 0.2],
+            visible: 1,
+            visible_fraction: 1.0,
+            ..Default::default()
+        })
+        .expect("send");
+        llc.tick(&mut ctx).expect("tick");
+        let moving = motors.try_recv().expect("motors");
+        assert!(
+            moving.as_slice().iter().any(|u| u.abs() > 0.0),
+            "a fresh command moves the motors"
+        );
+        clock.set(Time(700_000_000)); // past the 600 ms watchdog
+        llc.tick(&mut ctx).expect("tick");
+        let stopped = motors.try_recv().expect("motors");
+        assert!(stopped.as_slice().iter().all(|u| *u == 0.0), "{stopped:?}");
+        assert_eq!(llc.watchdog_stops, 1);
+        // Garbage is refused and counted, and stops the motors too.
+        let mut bad = Command::new(CommandMode::Cartesian, &[f64::NAN, 0.0, 0.0]);
+        bad.header_mut().stamp_ns = 700_000_000;
+        teacher.send(&bad).expect("send");
+        llc.tick(&mut ctx).expect("tick");
+        assert_eq!(llc.refused, 1);
+        assert!(
+            motors
+                .try_recv()
+                .expect("motors")
+                .as_slice()
+                .iter()
+                .all(|u| *u == 0.0)
+        );
+    }
 
     #[test]
     fn saturation_keeps_the_direction() {

@@ -236,3 +236,96 @@ impl Actor for Policy {
         self.observation.clear();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::h2arm::gru::{CandleGru, Normalisation};
+    use rand::SeedableRng;
+    use runtime_core::actor::RunControl;
+    use runtime_core::transport::inproc::InProcess;
+    use runtime_core::transport::{InputMode, TopicKey, Transport};
+    use runtime_core::{Clock, Context};
+    use std::sync::Arc;
+
+    #[test]
+    fn bad_offers_are_refused_and_the_loaded_model_kept() {
+        let spec = ModelSpec {
+            name: "cdl".into(),
+            layers: 1,
+            hidden: 4,
+            regressor: 3,
+            output: OutputKind::Cartesian,
+        };
+        let (t, clock) = (InProcess::new(), Clock::sim());
+        let key = |a: &str, p: &str| TopicKey::new("t", a, p);
+        let inputs = [
+            ("weights", key("trainer", "weights")),
+            ("setup", key("study", "setup")),
+            ("observation", key("camera", "observation")),
+        ];
+        let mut ports = Ports::for_test(
+            "t",
+            "policy",
+            Policy::PORTS,
+            &inputs,
+            t.clone(),
+            clock.clone(),
+        );
+        let mut policy = Policy::build(
+            PolicyParams {
+                models: vec![spec.clone()],
+            },
+            &mut ports,
+        )
+        .expect("build");
+        let mut offers = t.blob_publisher(&key("trainer", "weights")).expect("pub");
+        let mut status = t
+            .subscriber::<ModelStatus>(&key("policy", "status"), InputMode::Latest, None)
+            .expect("sub");
+        let mut ctx = Context::new("policy", 1, clock, None, Arc::new(RunControl::default()));
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let net = CandleGru::new(&spec, &mut rng, &Normalisation::identity(3)).expect("net");
+        let good = |v| {
+            net.weights(v)
+                .expect("weights")
+                .to_safetensors(&spec)
+                .expect("bytes")
+        };
+        let mut offer = |bytes: Vec<u8>| {
+            offers.send(&Blob::new("safetensors", bytes)).expect("send");
+            policy.tick(&mut ctx).expect("tick");
+            let s = status.try_recv().expect("status after every offer");
+            (s.versions[0], s.refused)
+        };
+        assert_eq!(offer(good(1)), (1, 0));
+        let v1 = good(1);
+        assert_eq!(offer(v1[..v1.len() - 9].to_vec()), (1, 1), "truncated");
+        assert_eq!(offer(good(1)), (1, 2), "not newer");
+        let other = ModelSpec {
+            hidden: 5,
+            ..spec.clone()
+        };
+        let wrong = CandleGru::new(&other, &mut rng, &Normalisation::identity(3)).expect("net");
+        assert_eq!(
+            offer(
+                wrong
+                    .weights(5)
+                    .expect("w")
+                    .to_safetensors(&other)
+                    .expect("b")
+            ),
+            (1, 3),
+            "wrong architecture"
+        );
+        let mut nan = net.weights(6).expect("weights");
+        nan.tensors.get_mut("gru.weight_hh_l0").expect("tensor")[3] = f32::NAN;
+        assert_eq!(
+            offer(nan.to_safetensors(&spec).expect("bytes")),
+            (1, 4),
+            "NaN"
+        );
+        assert_eq!(offer(b"not a model at all".to_vec()), (1, 5), "garbage");
+        assert_eq!(offer(good(2)), (2, 5), "a good newer version is taken");
+    }
+}

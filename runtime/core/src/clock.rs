@@ -74,8 +74,9 @@ impl Clock {
         }
     }
 
-    /// Moves simulated time to `t` (no effect on a wall clock).
-    pub(crate) fn set(&self, t: Time) {
+    /// Moves simulated time to `t` (no effect on a wall clock). The deterministic executor does
+    /// this; tests of a single actor may too.
+    pub fn set(&self, t: Time) {
         if let Clock::Sim(now) = self {
             now.store(t.0, Ordering::Release);
         }
