@@ -75,7 +75,7 @@ fn main() {
     );
     for (name, t) in rows {
         println!(
-            "| GRU {name} forward (l = 3) | {:.1} µs | {:.0}× |",
+            "| GRU {name} forward (l = 3) | {:.1} µs | {:.2}× |",
             t * 1e6,
             bsp_plan / t
         );
