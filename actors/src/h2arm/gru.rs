@@ -498,7 +498,7 @@ impl GruInference {
                 for j in 0..hd {
                     let r = sigmoid_f(self.gi[j] + self.gh[j]);
                     let z = sigmoid_f(self.gi[hd + j] + self.gh[hd + j]);
-                    let n = (self.gi[2 * hd + j] + r * self.gh[2 * hd + j]).tanh();
+                    let n = tanh_f(self.gi[2 * hd + j] + r * self.gh[2 * hd + j]);
                     self.h[j] = (1.0 - z) * n + z * self.h[j];
                 }
                 self.seq_b[t * hd..(t + 1) * hd].copy_from_slice(&self.h);
@@ -514,7 +514,27 @@ impl GruInference {
 }
 
 fn sigmoid_f(x: f32) -> f32 {
-    1.0 / (1.0 + (-x).exp())
+    1.0 / (1.0 + fast_exp(-x))
+}
+
+fn tanh_f(x: f32) -> f32 {
+    2.0 * sigmoid_f(2.0 * x) - 1.0
+}
+
+/// `eˣ` to ~2·10⁻⁷ relative error, branch-free so that loops over it vectorise: `2^(x·log₂e)`
+/// split into an integer power (built in the exponent bits) and a degree-6 polynomial for the
+/// fraction.
+fn fast_exp(x: f32) -> f32 {
+    const ROUND: f32 = 12_582_912.0; // 1.5·2²³: adding and subtracting it rounds to an integer
+    let y = x.clamp(-87.0, 88.0) * std::f32::consts::LOG2_E;
+    let n = (y + ROUND) - ROUND;
+    let f = y - n;
+    let p = 1.0
+        + f * (0.693_147_2
+            + f * (0.240_226_5
+                + f * (0.055_504_11
+                    + f * (0.009_618_129 + f * (0.001_333_355 + f * 0.000_154_035_3)))));
+    p * f32::from_bits(((n as i32 + 127) << 23) as u32)
 }
 
 fn matvec(w: &[f32], b: &[f32], x: &[f32], out: &mut [f32]) {
@@ -524,21 +544,18 @@ fn matvec(w: &[f32], b: &[f32], x: &[f32], out: &mut [f32]) {
     }
 }
 
-/// A dot product with eight independent accumulators, which the compiler turns into SIMD.
+/// A dot product with eight independent accumulators over fixed-size chunks, which the compiler
+/// turns into SIMD (no bounds checks, no serial dependency).
 fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let (ca, ta) = a.as_chunks::<8>();
+    let (cb, tb) = b.as_chunks::<8>();
     let mut acc = [0.0f32; 8];
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-    let tail: f32 = ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
-    for (x, y) in ca.zip(cb) {
+    for (x, y) in ca.iter().zip(cb) {
         for k in 0..8 {
             acc[k] += x[k] * y[k];
         }
     }
+    let tail: f32 = ta.iter().zip(tb).map(|(x, y)| x * y).sum();
     acc.iter().sum::<f32>() + tail
 }
 
@@ -554,6 +571,21 @@ mod tests {
             hidden: 8,
             regressor: 3,
             output,
+        }
+    }
+
+    #[test]
+    fn fast_exp_is_accurate() {
+        for i in -8000..8000 {
+            let x = i as f32 * 0.01;
+            let (fast, exact) = (fast_exp(x), x.exp());
+            // f32 rounding of x·log₂e alone costs |x|·6·10⁻⁸ relative.
+            let tolerance = 1e-6 + 1e-7 * x.abs();
+            assert!(
+                ((fast - exact) / exact).abs() < tolerance,
+                "exp({x}): {fast} vs {exact}"
+            );
+            assert!((tanh_f(x) - x.tanh()).abs() < 1e-6, "tanh({x})");
         }
     }
 
