@@ -42,11 +42,18 @@ impl Metrics {
     /// Adds `value` to the summary named `name`.
     pub fn record(&self, name: &str, value: f64) {
         let mut values = self.values.lock().unwrap_or_else(PoisonError::into_inner);
-        let s = values.entry(name.to_owned()).or_insert(Summary {
-            min: f64::INFINITY,
-            max: f64::NEG_INFINITY,
-            ..Default::default()
-        });
+        // Allocate the key only the first time a name is seen.
+        if !values.contains_key(name) {
+            let empty = Summary {
+                min: f64::INFINITY,
+                max: f64::NEG_INFINITY,
+                ..Default::default()
+            };
+            values.insert(name.to_owned(), empty);
+        }
+        let Some(s) = values.get_mut(name) else {
+            return;
+        };
         s.count += 1;
         s.sum += value;
         s.min = s.min.min(value);
@@ -68,5 +75,25 @@ impl Metrics {
             .lock()
             .unwrap_or_else(PoisonError::into_inner)
             .clone()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn summaries_count_sum_and_bound() {
+        let m = Metrics::default();
+        assert_eq!(m.get("plan"), None);
+        for v in [3.0, 1.0, 2.0] {
+            m.record("plan", v);
+        }
+        let s = m.get("plan").expect("recorded");
+        assert_eq!(
+            (s.count, s.sum, s.min, s.max, s.mean()),
+            (3, 6.0, 1.0, 3.0, 2.0)
+        );
+        assert_eq!(m.all().len(), 1);
     }
 }
