@@ -116,13 +116,16 @@ pub fn full_queue_drops_oldest<T: Transport>(t: &T) {
     for n in 1..=10 {
         assert_eq!(recv_within(wait_rx.as_mut()).map(|m| m.header.seq), Some(n));
     }
+    // Drops are counted by the time the subscriber reads past them (a transport across
+    // processes learns of them from sequence gaps).
+    let mut kept = Vec::new();
     let deadline = Instant::now() + PATIENCE;
-    while rx.dropped() < 6 && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(1));
+    while kept.last() != Some(&10) && Instant::now() < deadline {
+        match rx.try_recv() {
+            Some(m) => kept.push(m.header.seq),
+            None => std::thread::sleep(Duration::from_millis(1)),
+        }
     }
-    let kept: Vec<u64> = std::iter::from_fn(|| rx.try_recv())
-        .map(|m| m.header.seq)
-        .collect();
     assert_eq!(
         kept,
         vec![7, 8, 9, 10],

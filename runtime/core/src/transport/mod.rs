@@ -23,7 +23,9 @@
 //!
 //! **Queue** ([`InputMode::Queue`]`(n)`, n ≥ 1). The subscriber holds up to `n` messages.
 //! `try_recv` returns them oldest first. When a message arrives at a full queue the *oldest*
-//! queued message is discarded and counted in [`Receiver::dropped`]; the publisher is never
+//! queued message is discarded and counted in [`Receiver::dropped`] (at the latest when
+//! `try_recv` reads past the gap; a transport across processes learns of drops from sequence
+//! numbers); the publisher is never
 //! blocked by a slow subscriber (a realtime actor must not wait for a trainer).
 //!
 //! **Late joiners.** A latest-value subscriber that joins after messages were published sees the
@@ -41,6 +43,7 @@
 
 pub mod conformance;
 pub mod inproc;
+pub mod shm;
 
 use std::fmt;
 use std::sync::Arc;
