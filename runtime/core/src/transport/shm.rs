@@ -140,6 +140,9 @@ impl Default for TopicPlan {
     }
 }
 
+/// A polled subscriber's listener and the handle to wake when it was notified.
+type PolledWake = (Weak<Listener<Svc>>, Arc<dyn Wake>);
+
 struct Inner {
     node: Node<Svc>,
     plans: HashMap<TopicKey, TopicPlan>,
@@ -147,7 +150,7 @@ struct Inner {
     wake_mode: WakeMode,
     tap: Option<Arc<dyn Tap>>,
     publishers: Mutex<Vec<Weak<dyn UpdateConnections + Send + Sync>>>,
-    polled: Mutex<Vec<(Weak<Listener<Svc>>, Arc<dyn Wake>)>>,
+    polled: Mutex<Vec<PolledWake>>,
     stop: AtomicBool,
 }
 
