@@ -1,5 +1,6 @@
 //! An async monitor: scores tracking (RMS error since the last tick), publishes episode events,
-//! ends episodes after `episode_s` and the run after `episodes`.
+//! ends episodes after `episode_s` and the run after `episodes`, logging each episode's score.
+//! It also notes when the setpoint's publisher restarted (its sequence numbers start over).
 //!
 //! Its simulated compute time grows with the number of samples it processes, an example of an
 //! actor declaring its own compute-time model for deterministic mode.
@@ -55,6 +56,7 @@ pub struct TrackingMonitor {
     processed: usize,
     episode_sq_error: f64,
     episode_samples: u64,
+    setpoint_seq: u64,
 }
 
 impl Actor for TrackingMonitor {
@@ -79,6 +81,7 @@ impl Actor for TrackingMonitor {
             processed: 0,
             episode_sq_error: 0.0,
             episode_samples: 0,
+            setpoint_seq: 0,
             p,
         })
     }
@@ -88,9 +91,19 @@ impl Actor for TrackingMonitor {
     }
 
     fn tick(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
-        let Some(sp) = self.setpoint.latest().map(|m| m.value) else {
+        let Some(&setpoint) = self.setpoint.latest() else {
             return Ok(());
         };
+        if setpoint.header.seq < self.setpoint_seq {
+            // A new publisher instance numbers from 1 again: its process was restarted.
+            tracing::info!(
+                "setpoint publisher restarted (sequence {} -> {})",
+                self.setpoint_seq,
+                setpoint.header.seq
+            );
+        }
+        self.setpoint_seq = setpoint.header.seq;
+        let sp = setpoint.value;
         let (mut sum, mut n) = (0.0, 0usize);
         while let Some(m) = self.measurement.recv() {
             if m.value.is_finite() {
@@ -111,6 +124,11 @@ impl Actor for TrackingMonitor {
             && ctx.now().since(self.episode_start).as_secs_f64() >= len
         {
             let rms = (self.episode_sq_error / self.episode_samples.max(1) as f64).sqrt();
+            tracing::info!(
+                "episode {}: RMS tracking error {rms:.4} m over {} samples",
+                ctx.episode() + 1,
+                self.episode_samples
+            );
             self.publish_event(ctx, EpisodePhase::Succeeded, rms)?;
             if self.p.episodes.is_some_and(|n| ctx.episode() + 1 >= n) {
                 ctx.request_stop();

@@ -5,11 +5,13 @@
 
 mod kinds;
 mod summary;
+mod supervisor;
 
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::Context as _;
@@ -48,6 +50,26 @@ enum Command {
         /// Override the topology's seed.
         #[arg(long)]
         seed: Option<u64>,
+        /// Run under another name, so that two copies of a topology run side by side.
+        #[arg(long)]
+        name: Option<String>,
+    },
+    /// Run one node of a topology in this process (`runtime up` starts these itself).
+    Node {
+        /// The topology file.
+        file: PathBuf,
+        /// The node to run.
+        #[arg(long)]
+        node: String,
+        /// Stop after this many seconds.
+        #[arg(long, value_parser = positive_seconds, allow_negative_numbers = true)]
+        duration: Option<f64>,
+        /// Override the topology's seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Run under another name (as `up --name`).
+        #[arg(long)]
+        name: Option<String>,
     },
     /// List the actor kinds, with their ports and parameters.
     Kinds {
@@ -134,15 +156,32 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             duration,
             sim,
             seed,
+            name,
         } => {
             let Some(mut t) = load(&file)? else {
                 return Ok(ExitCode::FAILURE);
             };
-            if let Some(seed) = seed {
-                t.seed = seed;
+            override_identity(&mut t, seed, name.as_deref())?;
+            let interrupt = install_ctrlc()?;
+            if t.nodes.len() > 1 && !(sim || t.clock == ClockMode::Sim) {
+                return up_nodes(&t, &file, duration, seed, name.as_deref(), &interrupt);
             }
-            let report = up(&t, duration, sim)?;
+            let report = up(&t, duration, sim, interrupt)?;
             println!("{report}");
+        }
+        Command::Node {
+            file,
+            node,
+            duration,
+            seed,
+            name,
+        } => {
+            let Some(mut t) = load(&file)? else {
+                return Ok(ExitCode::FAILURE);
+            };
+            override_identity(&mut t, seed, name.as_deref())?;
+            let interrupt = install_ctrlc()?;
+            return run_node(&t, &node, duration, interrupt);
         }
         Command::Kinds { name } => {
             let registry = actors::registry();
@@ -170,28 +209,130 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn up(t: &Topology, duration: Option<f64>, sim: bool) -> anyhow::Result<RunReport> {
-    let mut options = RunOptions::default();
-    {
-        let interrupt = Arc::clone(&options.interrupt);
-        ctrlc::set_handler(move || {
-            if interrupt.swap(true, Ordering::SeqCst) {
-                eprintln!("second Ctrl-C: exiting without running stop hooks");
-                std::process::exit(130);
-            }
-            eprintln!("stopping (Ctrl-C again to exit at once)...");
-        })
-        .context("installing the Ctrl-C handler")?;
+/// Stops on the first Ctrl-C (or SIGTERM); exits at once on the second.
+fn install_ctrlc() -> anyhow::Result<Arc<AtomicBool>> {
+    let interrupt = Arc::new(AtomicBool::new(false));
+    let flag = Arc::clone(&interrupt);
+    ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::SeqCst) {
+            eprintln!("second Ctrl-C: exiting without running stop hooks");
+            std::process::exit(130);
+        }
+        eprintln!("stopping (Ctrl-C again to exit at once)...");
+    })
+    .context("installing the Ctrl-C handler")?;
+    Ok(interrupt)
+}
+
+fn override_identity(
+    t: &mut Topology,
+    seed: Option<u64>,
+    name: Option<&str>,
+) -> anyhow::Result<()> {
+    if let Some(seed) = seed {
+        t.seed = seed;
     }
-    let registry = actors::registry();
+    if let Some(name) = name {
+        let ok = !name.is_empty()
+            && name.len() <= 64
+            && name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+        if !ok {
+            anyhow::bail!(
+                "--name `{name}`: use 1 to 64 letters, digits, `_` or `-` (it becomes part of every topic name)"
+            );
+        }
+        t.name = name.to_owned();
+    }
+    Ok(())
+}
+
+fn up_nodes(
+    t: &Topology,
+    file: &Path,
+    duration: Option<f64>,
+    seed: Option<u64>,
+    name: Option<&str>,
+    interrupt: &Arc<AtomicBool>,
+) -> anyhow::Result<ExitCode> {
     let duration = duration.map(Duration::from_secs_f64).or(t.duration);
-    if t.nodes.len() > 1 {
-        tracing::warn!(
-            "`{}` places its actors in {} nodes; this build runs every node in this one process",
+    let mut args = Vec::new();
+    if let Some(seed) = seed {
+        args.extend(["--seed".to_owned(), seed.to_string()]);
+    }
+    if let Some(name) = name {
+        args.extend(["--name".to_owned(), name.to_owned()]);
+    }
+    let launch = supervisor::Launch {
+        exe: supervisor::current_exe()?,
+        file: file.to_owned(),
+        args,
+        deadline: duration.map(|d| std::time::Instant::now() + d),
+    };
+    tracing::info!(
+        "starting `{}`: {} nodes, one process each",
+        t.name,
+        t.nodes.len()
+    );
+    let outcome = supervisor::run(t, &launch, interrupt)?;
+    Ok(if outcome.success {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+fn run_node(
+    t: &Topology,
+    node: &str,
+    duration: Option<f64>,
+    interrupt: Arc<AtomicBool>,
+) -> anyhow::Result<ExitCode> {
+    if !t.nodes.iter().any(|n| n.name == node) {
+        let names: Vec<&str> = t.nodes.iter().map(|n| n.name.as_str()).collect();
+        anyhow::bail!(
+            "`{}` has no node `{node}`; its nodes are: {}",
             t.name,
-            t.nodes.len()
+            names.join(", ")
         );
     }
+    let registry = actors::registry();
+    let options = RunOptions {
+        duration: duration.map(Duration::from_secs_f64).or(t.duration),
+        interrupt,
+        node: Some(node.to_owned()),
+        on_ready: Some(Arc::new(|| {
+            let mut out = std::io::stdout().lock();
+            let _ = writeln!(out, "@ready");
+            let _ = out.flush();
+        })),
+        ..Default::default()
+    };
+    let report = exec::wall::run(t, &registry, &options)?;
+    println!("{report}");
+    let reason = match report.stop {
+        exec::StopReason::Duration => "duration",
+        exec::StopReason::Requested => "requested",
+        exec::StopReason::Interrupted => "interrupted",
+        exec::StopReason::Idle => "idle",
+    };
+    println!("@stopped {reason}");
+    Ok(ExitCode::SUCCESS)
+}
+
+fn up(
+    t: &Topology,
+    duration: Option<f64>,
+    sim: bool,
+    interrupt: Arc<AtomicBool>,
+) -> anyhow::Result<RunReport> {
+    let mut options = RunOptions {
+        interrupt,
+        ..Default::default()
+    };
+    let registry = actors::registry();
+    let duration = duration.map(Duration::from_secs_f64).or(t.duration);
     let report = if sim || t.clock == ClockMode::Sim {
         let duration = duration.unwrap_or_else(|| {
             tracing::info!("no duration given: simulating {DEFAULT_SIM_SECONDS} s");

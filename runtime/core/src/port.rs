@@ -11,6 +11,7 @@ use std::sync::{Arc, Mutex, PoisonError};
 
 use crate::clock::Clock;
 use crate::message::{BLOB_TYPE_NAME, Blob, Header, Message, source_id};
+use crate::transport::fabric::Fabric;
 use crate::transport::inproc::InProcess;
 use crate::transport::{InputMode, Receiver, Sender, TopicKey, Transport, TransportError, Wake};
 
@@ -175,7 +176,7 @@ pub struct Ports {
     actor: String,
     specs: &'static [PortSpec],
     inputs: HashMap<String, InputWiring>,
-    transport: InProcess,
+    transport: Fabric,
     clock: Clock,
     wake: Option<Arc<dyn Wake>>,
     deferral: Option<Arc<Deferral>>,
@@ -189,7 +190,7 @@ impl Ports {
         actor: &str,
         specs: &'static [PortSpec],
         inputs: HashMap<String, InputWiring>,
-        transport: InProcess,
+        transport: Fabric,
         clock: Clock,
         wake: Option<Arc<dyn Wake>>,
         deferral: Option<Arc<Deferral>>,
@@ -229,7 +230,16 @@ impl Ports {
                 )
             })
             .collect();
-        Self::new(topology, actor, specs, inputs, transport, clock, None, None)
+        Self::new(
+            topology,
+            actor,
+            specs,
+            inputs,
+            Fabric::local(transport),
+            clock,
+            None,
+            None,
+        )
     }
 
     fn take(

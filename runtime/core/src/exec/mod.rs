@@ -9,6 +9,7 @@
 //! event-driven, a wake handle on its `on:` inputs. Both survive a failing actor: a tick that
 //! returns an error is logged and counted; a tick that panics disables that actor only.
 
+pub mod placement;
 pub mod sim;
 pub mod wall;
 
@@ -24,7 +25,7 @@ use crate::clock::Clock;
 use crate::port::{BuildError, Deferral, InputWiring, Ports};
 use crate::registry::Registry;
 use crate::topology::{ActorSpec, ExecClass, Topology, Trigger};
-use crate::transport::inproc::InProcess;
+use crate::transport::fabric::Fabric;
 use crate::transport::{Tap, TopicKey, Wake};
 
 /// How a run is started and observed.
@@ -36,6 +37,10 @@ pub struct RunOptions {
     pub interrupt: Arc<AtomicBool>,
     /// Shown every publication, in order (recorders, test probes).
     pub taps: Vec<Arc<dyn Tap>>,
+    /// Run only this node's actors (a node process); `None` runs every actor here.
+    pub node: Option<String>,
+    /// Called once every actor of this process is built and started.
+    pub on_ready: Option<Arc<dyn Fn() + Send + Sync>>,
 }
 
 impl RunOptions {
@@ -89,6 +94,12 @@ pub enum RunError {
     /// A deterministic run was asked for without a duration.
     #[error("a deterministic run needs a duration")]
     NoDuration,
+    /// `--node` names a node the topology lacks.
+    #[error("the topology has no node `{0}`")]
+    UnknownNode(String),
+    /// The iceoryx2 transport could not start.
+    #[error("starting the iceoryx2 transport: {0}")]
+    Transport(String),
     /// The OS refused a thread or runtime.
     #[error("starting the executor: {0}")]
     Os(#[from] std::io::Error),
@@ -242,18 +253,26 @@ impl Instance {
     }
 }
 
-/// Builds every actor of `topology` on `transport`, in file order, and runs their start hooks.
+/// Builds the actors of `topology` that run in this process (all, or those of `node`) on
+/// `transport`, in file order, and runs their start hooks.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn build_actors(
     topology: &Topology,
     registry: &Registry,
-    transport: &InProcess,
+    node: Option<&str>,
+    transport: &Fabric,
     clock: &Clock,
     control: &Arc<RunControl>,
     mut wake_for: impl FnMut(usize, &ActorSpec) -> Option<Arc<dyn Wake>>,
     defer_async: bool,
 ) -> Result<Vec<Instance>, RunError> {
     let mut instances = Vec::with_capacity(topology.actors.len());
-    for (index, spec) in topology.actors.iter().enumerate() {
+    for spec in topology
+        .actors
+        .iter()
+        .filter(|a| node.is_none_or(|n| a.node == n))
+    {
+        let index = instances.len();
         let kind = registry
             .get(&spec.kind)
             .ok_or_else(|| RunError::UnknownKind {

@@ -30,6 +30,7 @@ use crate::clock::{Clock, Time};
 use crate::registry::Registry;
 use crate::topology::{ExecClass, Topology, Trigger};
 use crate::trace::TraceDigest;
+use crate::transport::fabric::Fabric;
 use crate::transport::inproc::InProcess;
 use crate::transport::{Tap, Wake};
 
@@ -71,13 +72,14 @@ pub fn run(
     let digest = Arc::new(TraceDigest::new());
     let mut taps: Vec<Arc<dyn Tap>> = vec![digest.clone()];
     taps.extend(options.taps.iter().cloned());
-    let transport = InProcess::with_tap(Arc::new(Taps(taps)));
+    let transport = Fabric::local(InProcess::with_tap(Arc::new(Taps(taps))));
     let clock = Clock::sim();
     let control = Arc::new(RunControl::default());
     let woken = Arc::new(Woken::default());
     let mut actors = build_actors(
         topology,
         registry,
+        None,
         &transport,
         &clock,
         &control,

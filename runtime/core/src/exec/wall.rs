@@ -17,13 +17,13 @@ use std::sync::{Arc, OnceLock};
 use std::thread::{self, JoinHandle, Thread};
 use std::time::{Duration, Instant};
 
-use super::{Instance, RunError, RunOptions, RunReport, StopReason, Taps, build_actors};
+use super::{Instance, RunError, RunOptions, RunReport, StopReason, build_actors, placement};
 use crate::actor::RunControl;
 use crate::clock::Clock;
 use crate::registry::Registry;
 use crate::topology::{ExecClass, Topology, Trigger};
 use crate::transport::Wake;
-use crate::transport::inproc::InProcess;
+use crate::transport::shm::WakeMode;
 
 /// How often sleeping loops look at the stop flag.
 const STOP_POLL: Duration = Duration::from_millis(20);
@@ -70,17 +70,21 @@ pub fn run(
     options: &RunOptions,
 ) -> Result<RunReport, RunError> {
     let (duration, interrupt) = (options.duration, &options.interrupt);
-    let transport = if options.taps.is_empty() {
-        InProcess::new()
-    } else {
-        InProcess::with_tap(Arc::new(Taps(options.taps.clone())))
-    };
+    let node = options.node.as_deref();
+    let transport = placement::fabric(
+        topology,
+        registry,
+        node,
+        options.taps.clone(),
+        WakeMode::Threads,
+    )?;
     let clock = Clock::wall();
     let control = Arc::new(RunControl::default());
     let mut wakers = Vec::new();
     let actors = build_actors(
         topology,
         registry,
+        node,
         &transport,
         &clock,
         &control,
@@ -101,6 +105,9 @@ pub fn run(
         },
         false,
     )?;
+    if let Some(ready) = &options.on_ready {
+        ready();
+    }
     let started = Instant::now();
     let tokio = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -42,6 +42,7 @@
 //! **Blobs** follow the same rules with [`Blob`] values instead of fixed messages.
 
 pub mod conformance;
+pub mod fabric;
 pub mod inproc;
 pub mod shm;
 

@@ -39,7 +39,7 @@ use std::time::Duration;
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
@@ -428,6 +428,28 @@ impl Iceoryx2 {
         }))
     }
 
+    /// Creates a publisher; if the topic still has one, it may be a dead process's: clean up
+    /// and try once more before calling it a duplicate.
+    fn retry_publisher<T>(
+        &self,
+        key: &TopicKey,
+        create: impl Fn() -> Result<T, PublisherCreateError>,
+    ) -> Result<T, TransportError> {
+        let result = create().or_else(|e| match e {
+            PublisherCreateError::ExceedsMaxSupportedPublishers => {
+                self.inner.node.try_cleanup_dead_nodes();
+                create()
+            }
+            e => Err(e),
+        });
+        result.map_err(|e| match e {
+            PublisherCreateError::ExceedsMaxSupportedPublishers => {
+                TransportError::DuplicatePublisher(key.to_string())
+            }
+            e => backend(key, "creating the publisher", e),
+        })
+    }
+
     fn notifier(&self, key: &TopicKey) -> Result<Notifier<Svc>, TransportError> {
         self.event(key)?
             .notifier_builder()
@@ -548,18 +570,6 @@ struct MessageSender<M: Message> {
     notifier: Notifier<Svc>,
     stamp: Stamp,
     tap: Option<Arc<dyn Tap>>,
-}
-
-fn duplicate(
-    key: &TopicKey,
-) -> impl FnOnce(iceoryx2::port::publisher::PublisherCreateError) -> TransportError {
-    let key = key.clone();
-    move |e| match e {
-        iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => {
-            TransportError::DuplicatePublisher(key.to_string())
-        }
-        e => backend(&key, "creating the publisher", e),
-    }
 }
 
 impl<M: Message> Sender<M> for MessageSender<M> {
@@ -690,13 +700,8 @@ impl Transport for Iceoryx2 {
     fn publisher<M: Message>(&self, key: &TopicKey) -> Result<Box<dyn Sender<M>>, TransportError> {
         let service =
             self.pubsub::<M, Envelope>(key, M::TYPE_NAME, false, |b| b.open_or_create())?;
-        let publisher = Arc::new(
-            service
-                .publisher_builder()
-                .max_loaned_samples(2)
-                .create()
-                .map_err(duplicate(key))?,
-        );
+        let create = || service.publisher_builder().max_loaned_samples(2).create();
+        let publisher = Arc::new(self.retry_publisher(key, create)?);
         lock(&self.inner.publishers)
             .push(Arc::downgrade(&publisher) as Weak<dyn UpdateConnections + Send + Sync>);
         Ok(Box::new(MessageSender {
@@ -733,15 +738,15 @@ impl Transport for Iceoryx2 {
     fn blob_publisher(&self, key: &TopicKey) -> Result<Box<dyn Sender<Blob>>, TransportError> {
         let service =
             self.pubsub::<[u8], BlobEnvelope>(key, BLOB_TYPE_NAME, true, |b| b.open_or_create())?;
-        let publisher = Arc::new(
+        let create = || {
             service
                 .publisher_builder()
                 .initial_max_slice_len(4096)
                 .allocation_strategy(AllocationStrategy::PowerOfTwo)
                 .max_loaned_samples(2)
                 .create()
-                .map_err(duplicate(key))?,
-        );
+        };
+        let publisher = Arc::new(self.retry_publisher(key, create)?);
         lock(&self.inner.publishers)
             .push(Arc::downgrade(&publisher) as Weak<dyn UpdateConnections + Send + Sync>);
         Ok(Box::new(BlobSender {

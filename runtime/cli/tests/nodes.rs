@@ -1,0 +1,168 @@
+//! Topologies split over several processes on one host: `runtime up` supervising
+//! `runtime node` children that talk over iceoryx2.
+
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc::{Receiver, channel};
+use std::time::{Duration, Instant};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// `runtime up topology/mass_spring_nodes.yaml` under a name of its own, with its log lines
+/// (stderr) and output (stdout) streamed into one channel.
+fn up(name: &str) -> (Child, Receiver<String>) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_runtime"))
+        .args(["up", "topology/mass_spring_nodes.yaml", "--name", name])
+        .current_dir(root())
+        .env("RUST_LOG", "info")
+        .env("NO_COLOR", "1")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start runtime up");
+    let (tx, rx) = channel();
+    let stderr = child.stderr.take().expect("stderr");
+    let stdout = child.stdout.take().expect("stdout");
+    let tx2 = tx.clone();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            let _ = tx2.send(line);
+        }
+    });
+    (child, rx)
+}
+
+/// Reads lines until one contains `needle`; returns it, with everything read on the way.
+fn wait_for(rx: &Receiver<String>, seen: &mut Vec<String>, needle: &str) -> String {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while Instant::now() < deadline {
+        if let Ok(line) = rx.recv_timeout(Duration::from_millis(100)) {
+            seen.push(line.clone());
+            if line.contains(needle) {
+                return line;
+            }
+        }
+    }
+    panic!(
+        "`{needle}` never appeared; output so far:\n{}",
+        seen.join("\n")
+    );
+}
+
+fn pid_in(line: &str) -> i32 {
+    let start = line.find("(pid ").expect("a pid") + 5;
+    line[start..]
+        .trim_end_matches(')')
+        .parse()
+        .expect("a numeric pid")
+}
+
+fn finish(mut child: Child, rx: &Receiver<String>, seen: &mut Vec<String>) -> bool {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let status = loop {
+        if let Some(status) = child.try_wait().expect("wait") {
+            break status;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the run never ended:\n{}",
+            seen.join("\n")
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    std::thread::sleep(Duration::from_millis(100));
+    seen.extend(rx.try_iter());
+    status.success()
+}
+
+fn kill9(pid: i32) {
+    // SAFETY: kill(2) with a pid read from the supervisor's log.
+    assert_eq!(
+        unsafe { libc::kill(pid, libc::SIGKILL) },
+        0,
+        "kill -9 {pid}"
+    );
+}
+
+#[test]
+fn a_killed_node_is_restarted_and_the_task_still_finishes() {
+    let name = format!("kill9-{}", std::process::id());
+    let (child, rx) = up(&name);
+    let mut seen = Vec::new();
+    let control = pid_in(&wait_for(&rx, &mut seen, "node `control` ready"));
+    let setpoint = pid_in(&wait_for(&rx, &mut seen, "node `setpoint` ready"));
+    wait_for(&rx, &mut seen, "nodes of");
+    std::thread::sleep(Duration::from_millis(800));
+    kill9(setpoint);
+    wait_for(
+        &rx,
+        &mut seen,
+        "node `setpoint` died (signal 9); restarting",
+    );
+    let successor = pid_in(&wait_for(&rx, &mut seen, "node `setpoint` ready"));
+    assert_ne!(successor, setpoint, "a new process must take over");
+    // The monitor, in a third process, sees the successor's setpoints: the peers reconnected.
+    wait_for(&rx, &mut seen, "setpoint publisher restarted");
+    let ok = finish(child, &rx, &mut seen);
+    let all = seen.join("\n");
+    assert!(ok, "the run must succeed:\n{all}");
+    assert!(
+        all.contains("episode 2: RMS tracking error"),
+        "the task did not finish:\n{all}"
+    );
+    let restarts = |node: &str| {
+        let prefix = format!("node `{node}`: ");
+        let line = seen
+            .iter()
+            .find(|l| l.starts_with(&prefix))
+            .unwrap_or_else(|| panic!("no summary line for {node}:\n{all}"));
+        line[prefix.len()..].split(' ').next().map(str::to_owned)
+    };
+    assert_eq!(
+        restarts("control").as_deref(),
+        Some("0"),
+        "the control loop was never restarted"
+    );
+    assert_eq!(restarts("setpoint").as_deref(), Some("1"));
+    // The control loop's process ran through it all and reported its ticks.
+    assert!(
+        seen.iter()
+            .any(|l| l.starts_with("pid ") && l.contains("realtime")),
+        "the control node's report is missing:\n{all}"
+    );
+    assert!(
+        all.contains(&format!("node `control` ready (pid {control})")),
+        "the control node started once"
+    );
+}
+
+#[test]
+fn leftovers_of_a_killed_run_do_not_break_the_next_one() {
+    let name = format!("leftover-{}", std::process::id());
+    let (mut child, rx) = up(&name);
+    let mut seen = Vec::new();
+    let pids: Vec<i32> = ["control", "setpoint", "monitor"]
+        .iter()
+        .map(|n| pid_in(&wait_for(&rx, &mut seen, &format!("node `{n}` ready"))))
+        .collect();
+    std::thread::sleep(Duration::from_millis(500));
+    // Everything dies at once, without a chance to clean up its shared memory.
+    for pid in pids {
+        kill9(pid);
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+
+    let (child, rx) = up(&name);
+    let mut seen = Vec::new();
+    wait_for(&rx, &mut seen, "episode 2: RMS tracking error");
+    assert!(finish(child, &rx, &mut seen), "{}", seen.join("\n"));
+}
