@@ -6,6 +6,13 @@ seed: 1
 clock: sim
 duration_s: 20000        # an upper bound in simulated seconds; the study stops itself
 
+# Three processes on this host; links between them go over iceoryx2 shared memory, and
+# `runtime up` drives them in lockstep on simulated time (`--one-process` runs all in one).
+nodes:
+  control: { actors: [arm, camera, ekf, tracker, policy, llc, study] }
+  planner: { actors: [planner] }
+  trainer: { actors: [trainer] }
+
 actors:
   arm:     { kind: h2arm.plant, rate_hz: 100, offset_ms: 5 }
   camera:  { kind: h2arm.camera, rate_hz: 2.5 }

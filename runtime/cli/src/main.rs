@@ -4,6 +4,7 @@
 //! `anyhow`; a topology's diagnostics are printed one per line as `file:line:col: message`.
 
 mod kinds;
+mod lockstep;
 mod summary;
 mod supervisor;
 
@@ -53,6 +54,9 @@ enum Command {
         /// Run under another name, so that two copies of a topology run side by side.
         #[arg(long)]
         name: Option<String>,
+        /// Run every node in this one process (the default starts one process per node).
+        #[arg(long)]
+        one_process: bool,
     },
     /// Run one node of a topology in this process (`runtime up` starts these itself).
     Node {
@@ -70,6 +74,10 @@ enum Command {
         /// Run under another name (as `up --name`).
         #[arg(long)]
         name: Option<String>,
+        /// Take simulated time from a coordinator on stdin (`runtime up` of a deterministic
+        /// topology starts its nodes this way).
+        #[arg(long)]
+        lockstep: bool,
     },
     /// List the actor kinds, with their ports and parameters.
     Kinds {
@@ -157,14 +165,16 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             sim,
             seed,
             name,
+            one_process,
         } => {
             let Some(mut t) = load(&file)? else {
                 return Ok(ExitCode::FAILURE);
             };
             override_identity(&mut t, seed, name.as_deref())?;
             let interrupt = install_ctrlc()?;
-            if t.nodes.len() > 1 && !(sim || t.clock == ClockMode::Sim) {
-                return up_nodes(&t, &file, duration, seed, name.as_deref(), &interrupt);
+            if t.nodes.len() > 1 && !one_process {
+                let sim = sim || t.clock == ClockMode::Sim;
+                return up_nodes(&t, &file, duration, sim, seed, name.as_deref(), &interrupt);
             }
             let report = up(&t, duration, sim, interrupt)?;
             println!("{report}");
@@ -175,13 +185,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             duration,
             seed,
             name,
+            lockstep,
         } => {
             let Some(mut t) = load(&file)? else {
                 return Ok(ExitCode::FAILURE);
             };
             override_identity(&mut t, seed, name.as_deref())?;
             let interrupt = install_ctrlc()?;
-            return run_node(&t, &node, duration, interrupt);
+            return run_node(&t, &node, duration, lockstep, interrupt);
         }
         Command::Kinds { name } => {
             let registry = actors::registry();
@@ -248,10 +259,12 @@ fn override_identity(
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
 fn up_nodes(
     t: &Topology,
     file: &Path,
     duration: Option<f64>,
+    sim: bool,
     seed: Option<u64>,
     name: Option<&str>,
     interrupt: &Arc<AtomicBool>,
@@ -264,12 +277,36 @@ fn up_nodes(
     if let Some(name) = name {
         args.extend(["--name".to_owned(), name.to_owned()]);
     }
-    let launch = supervisor::Launch {
+    let mut launch = supervisor::Launch {
         exe: supervisor::current_exe()?,
         file: file.to_owned(),
         args,
-        deadline: duration.map(|d| std::time::Instant::now() + d),
+        deadline: None,
     };
+    if sim {
+        let duration = duration.unwrap_or_else(|| {
+            tracing::info!("no duration given: simulating {DEFAULT_SIM_SECONDS} s");
+            Duration::from_secs_f64(DEFAULT_SIM_SECONDS)
+        });
+        tracing::info!(
+            "running `{}` deterministically for {:.3} s of simulated time (seed {}), {} nodes, one process each",
+            t.name,
+            duration.as_secs_f64(),
+            t.seed,
+            t.nodes.len()
+        );
+        let outcome = lockstep::run(t, &launch, duration, interrupt)?;
+        println!(
+            "run ended after {:.3} s ({:?}) in {} lockstep rounds",
+            outcome.elapsed.as_secs_f64(),
+            outcome.stop,
+            outcome.steps
+        );
+        println!("messages published: {}", outcome.messages);
+        println!("trace digest: {}", outcome.digest);
+        return Ok(ExitCode::SUCCESS);
+    }
+    launch.deadline = duration.map(|d| std::time::Instant::now() + d);
     tracing::info!(
         "starting `{}`: {} nodes, one process each",
         t.name,
@@ -287,6 +324,7 @@ fn run_node(
     t: &Topology,
     node: &str,
     duration: Option<f64>,
+    lockstep: bool,
     interrupt: Arc<AtomicBool>,
 ) -> anyhow::Result<ExitCode> {
     if !t.nodes.iter().any(|n| n.name == node) {
@@ -302,13 +340,24 @@ fn run_node(
         duration: duration.map(Duration::from_secs_f64).or(t.duration),
         interrupt,
         node: Some(node.to_owned()),
-        on_ready: Some(Arc::new(|| {
-            let mut out = std::io::stdout().lock();
-            let _ = writeln!(out, "@ready");
-            let _ = out.flush();
-        })),
+        on_ready: (!lockstep).then(|| -> Arc<dyn Fn() + Send + Sync> {
+            Arc::new(|| {
+                let mut out = std::io::stdout().lock();
+                let _ = writeln!(out, "@ready");
+                let _ = out.flush();
+            })
+        }),
         ..Default::default()
     };
+    if lockstep {
+        let stdin = std::io::stdin().lock();
+        let mut report =
+            exec::lockstep::run_node(t, &registry, &options, stdin, std::io::stdout())?;
+        // The coordinator prints the run's digest, over every node's.
+        report.digest = None;
+        println!("{report}");
+        return Ok(ExitCode::SUCCESS);
+    }
     let report = exec::wall::run(t, &registry, &options)?;
     println!("{report}");
     let reason = match report.stop {

@@ -166,3 +166,100 @@ fn leftovers_of_a_killed_run_do_not_break_the_next_one() {
     wait_for(&rx, &mut seen, "episode 2: RMS tracking error");
     assert!(finish(child, &rx, &mut seen), "{}", seen.join("\n"));
 }
+
+fn runtime(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_runtime"))
+        .args(args)
+        .current_dir(root())
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("run the runtime binary")
+}
+
+fn stdout_of(out: &std::process::Output) -> String {
+    assert!(
+        out.status.success(),
+        "failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn digest_of(stdout: &str) -> String {
+    let lines: Vec<&str> = stdout
+        .lines()
+        .filter_map(|l| l.strip_prefix("trace digest: "))
+        .collect();
+    assert_eq!(lines.len(), 1, "one digest line expected in:\n{stdout}");
+    lines[0].to_owned()
+}
+
+#[test]
+fn a_lockstep_run_over_three_processes_repeats_its_digest() {
+    let run = |name: &str| {
+        let out = runtime(&[
+            "up",
+            "topology/mass_spring_nodes.yaml",
+            "--sim",
+            "--duration",
+            "3",
+            "--name",
+            name,
+        ]);
+        let stdout = stdout_of(&out);
+        assert!(
+            stdout.contains("lockstep rounds"),
+            "not a lockstep run:\n{stdout}"
+        );
+        digest_of(&stdout)
+    };
+    let pid = std::process::id();
+    let first = run(&format!("lockstep-a-{pid}"));
+    assert_eq!(first, run(&format!("lockstep-b-{pid}")));
+    assert_ne!(first.len(), 0);
+}
+
+/// The study table without the columns that include measured wall-clock time: controller,
+/// noise, episodes, success, steps and success by corner.
+fn study_rows(stdout: &str) -> Vec<String> {
+    stdout
+        .lines()
+        .filter(|l| l.starts_with("| ") && !l.starts_with("| ---"))
+        .map(|l| {
+            let cells: Vec<&str> = l.split('|').collect();
+            [1, 2, 3, 4, 5, 9]
+                .iter()
+                .map(|&i| cells.get(i).copied().unwrap_or("?"))
+                .collect::<Vec<_>>()
+                .join("|")
+        })
+        .collect()
+}
+
+#[test]
+fn h2arm_over_three_processes_matches_one_process() {
+    let name = format!("h2arm-split-{}", std::process::id());
+    let split = stdout_of(&runtime(&[
+        "up",
+        "topology/h2arm_quick.yaml",
+        "--name",
+        &name,
+    ]));
+    assert!(
+        split.contains("lockstep rounds"),
+        "not split over processes:\n{split}"
+    );
+    let one = stdout_of(&runtime(&[
+        "up",
+        "topology/h2arm_quick.yaml",
+        "--one-process",
+        "--name",
+        &name,
+    ]));
+    let (split_rows, one_rows) = (study_rows(&split), study_rows(&one));
+    assert!(split_rows.len() >= 6, "no study table in:\n{split}");
+    assert_eq!(
+        split_rows, one_rows,
+        "the study must reach the same results"
+    );
+}

@@ -177,6 +177,11 @@ impl RunControl {
     pub fn request_reset(&self) {
         self.episode.fetch_add(1, Ordering::AcqRel);
     }
+    /// Moves to episode `episode` if this process is behind (another process of a lockstep run
+    /// started it).
+    pub fn catch_up_episode(&self, episode: u64) {
+        self.episode.fetch_max(episode, Ordering::AcqRel);
+    }
     /// The current episode number (0 until the first reset).
     pub fn episode(&self) -> u64 {
         self.episode.load(Ordering::Acquire)

@@ -3,7 +3,8 @@
 //! Each request carries the belief to plan from. The newest request wins (older ones still
 //! queued are skipped). In deterministic mode a plan "takes" `base_ms + iterations × per_iteration_ms`
 //! of simulated time, so the rest of the system keeps running while it plans; the real compute
-//! time is recorded in the run's metrics under `decision.teacher` for the study's table.
+//! time travels with the plan (`compute_s`), and the tracker adds it to `decision.teacher` for the
+//! study's table, so the figure is right when the planner runs in another process.
 
 use std::time::{Duration, Instant};
 
@@ -126,10 +127,8 @@ impl Actor for Planner {
         });
         let started = Instant::now();
         let result = plan(&m0, &cov0, &self.p.config, injected);
-        ctx.metrics()
-            .record("decision.teacher", started.elapsed().as_secs_f64());
-        ctx.metrics()
-            .record("bsp.plan_seconds", started.elapsed().as_secs_f64());
+        let compute_s = started.elapsed().as_secs_f64();
+        ctx.metrics().record("bsp.plan_seconds", compute_s);
         self.last_iterations = result.iterations;
         let mut out = Plan {
             episode: ctx.episode(),
@@ -137,6 +136,7 @@ impl Actor for Planner {
             len: result.waypoints.len().min(MAX_WAYPOINTS) as u64,
             start: m0,
             cost: result.cost,
+            compute_s,
             ..Default::default()
         };
         for (k, (w, t)) in result

@@ -9,6 +9,7 @@
 //! event-driven, a wake handle on its `on:` inputs. Both survive a failing actor: a tick that
 //! returns an error is logged and counted; a tick that panics disables that actor only.
 
+pub mod lockstep;
 pub mod placement;
 pub mod sim;
 pub mod wall;

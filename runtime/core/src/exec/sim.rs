@@ -21,17 +21,17 @@
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 
-use super::{RunError, RunOptions, RunReport, StopReason, Taps, build_actors};
+use super::{Instance, RunError, RunOptions, RunReport, StopReason, build_actors, placement};
 use crate::actor::RunControl;
 use crate::clock::{Clock, Time};
 use crate::registry::Registry;
 use crate::topology::{ExecClass, Topology, Trigger};
 use crate::trace::TraceDigest;
 use crate::transport::fabric::Fabric;
-use crate::transport::inproc::InProcess;
+use crate::transport::shm::WakeMode;
 use crate::transport::{Tap, Wake};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -60,105 +60,163 @@ impl Wake for SimWake {
     }
 }
 
-/// Runs `topology` deterministically for `options.duration` of simulated time (or until an
-/// actor asks to stop, or `options.interrupt` is set).
-pub fn run(
-    topology: &Topology,
-    registry: &Registry,
-    options: &RunOptions,
-) -> Result<RunReport, RunError> {
-    let duration = options.duration.ok_or(RunError::NoDuration)?;
-    let interrupt = &options.interrupt;
-    let digest = Arc::new(TraceDigest::new());
-    let mut taps: Vec<Arc<dyn Tap>> = vec![digest.clone()];
-    taps.extend(options.taps.iter().cloned());
-    let transport = Fabric::local(InProcess::with_tap(Arc::new(Taps(taps))));
-    let clock = Clock::sim();
-    let control = Arc::new(RunControl::default());
-    let woken = Arc::new(Woken::default());
-    let mut actors = build_actors(
-        topology,
-        registry,
-        None,
-        &transport,
-        &clock,
-        &control,
-        |actor, spec| {
-            matches!(spec.trigger, Trigger::On(_)).then(|| {
-                Arc::new(SimWake {
-                    actor,
-                    woken: Arc::clone(&woken),
-                }) as Arc<dyn Wake>
-            })
-        },
-        true,
-    )?;
+/// The event loop of one process's actors: the whole topology in a single-process run, one
+/// node's actors in a lockstep run (see [`lockstep`](super::lockstep)).
+pub(crate) struct SimCore {
+    pub actors: Vec<Instance>,
+    queue: BinaryHeap<Reverse<(Time, u64, usize, Event)>>,
+    seq: u64,
+    busy: Vec<bool>,
+    rerun: Vec<bool>,
+    trigger_pending: Vec<bool>,
+    woken: Arc<Woken>,
+    pub clock: Clock,
+    pub control: Arc<RunControl>,
+    pub now: Time,
+    /// Once a stop is decided, only the completions of async ticks already under way are
+    /// delivered (as on the wall clock, where a running tick finishes), then the run ends.
+    pub stopping: Option<StopReason>,
+    pub digest: Arc<TraceDigest>,
+}
 
-    let end = Time::ZERO.after(duration);
-    let mut queue: BinaryHeap<Reverse<(Time, u64, usize, Event)>> = BinaryHeap::new();
-    let mut seq = 0u64;
-    let mut schedule = |queue: &mut BinaryHeap<_>, t: Time, actor: usize, e: Event| {
-        queue.push(Reverse((t, seq, actor, e)));
-        seq += 1;
-    };
-    let n = actors.len();
-    let (mut busy, mut rerun, mut trigger_pending) =
-        (vec![false; n], vec![false; n], vec![false; n]);
-    for (i, a) in actors.iter().enumerate() {
-        if let Trigger::Rate { offset, .. } = a.spec.trigger {
-            schedule(&mut queue, Time::ZERO.after(offset), i, Event::Tick);
-        }
-    }
-    // Messages published by start hooks wake their subscribers at time zero.
-    for i in std::mem::take(&mut *woken.0.lock().unwrap_or_else(PoisonError::into_inner)) {
-        if !trigger_pending[i] {
-            trigger_pending[i] = true;
-            schedule(&mut queue, Time::ZERO, i, Event::Trigger);
-        }
-    }
-
-    let mut now = Time::ZERO;
-    // Once a stop is decided, only the completions of async ticks already under way are
-    // delivered (as on the wall clock, where a running tick finishes), then the run ends.
-    let mut stopping: Option<StopReason> = None;
-    let stop = loop {
-        if stopping.is_none() {
-            if interrupt.load(Ordering::Relaxed) {
-                stopping = Some(StopReason::Interrupted);
-            } else if control.stop_requested() {
-                stopping = Some(StopReason::Requested);
+impl SimCore {
+    /// Builds the actors of this process (all, or `node`'s) and schedules their first ticks.
+    pub fn new(
+        topology: &Topology,
+        registry: &Registry,
+        options: &RunOptions,
+        wake_mode: WakeMode,
+    ) -> Result<(Self, Fabric), RunError> {
+        let digest = Arc::new(TraceDigest::new());
+        let mut taps: Vec<Arc<dyn Tap>> = vec![digest.clone()];
+        taps.extend(options.taps.iter().cloned());
+        let node = options.node.as_deref();
+        let transport = placement::fabric(topology, registry, node, taps, wake_mode)?;
+        let clock = Clock::sim();
+        let control = Arc::new(RunControl::default());
+        let woken = Arc::new(Woken::default());
+        let actors = build_actors(
+            topology,
+            registry,
+            node,
+            &transport,
+            &clock,
+            &control,
+            |actor, spec| {
+                matches!(spec.trigger, Trigger::On(_)).then(|| {
+                    Arc::new(SimWake {
+                        actor,
+                        woken: Arc::clone(&woken),
+                    }) as Arc<dyn Wake>
+                })
+            },
+            true,
+        )?;
+        let n = actors.len();
+        let mut core = Self {
+            actors,
+            queue: BinaryHeap::new(),
+            seq: 0,
+            busy: vec![false; n],
+            rerun: vec![false; n],
+            trigger_pending: vec![false; n],
+            woken,
+            clock,
+            control,
+            now: Time::ZERO,
+            stopping: None,
+            digest,
+        };
+        for i in 0..n {
+            if let Trigger::Rate { offset, .. } = core.actors[i].spec.trigger {
+                core.schedule(Time::ZERO.after(offset), i, Event::Tick);
             }
         }
-        if let Some(reason) = stopping
-            && !busy.iter().any(|b| *b)
-        {
-            break reason;
+        // Messages published by start hooks wake their subscribers at time zero.
+        core.collect_wakes();
+        Ok((core, transport))
+    }
+
+    fn schedule(&mut self, t: Time, actor: usize, e: Event) {
+        self.queue.push(Reverse((t, self.seq, actor, e)));
+        self.seq += 1;
+    }
+
+    /// Schedules a trigger now for every actor woken since the last call, in wake order.
+    pub fn collect_wakes(&mut self) {
+        let woken =
+            std::mem::take(&mut *self.woken.0.lock().unwrap_or_else(PoisonError::into_inner));
+        for j in woken {
+            if !self.trigger_pending[j] {
+                self.trigger_pending[j] = true;
+                self.schedule(self.now, j, Event::Trigger);
+            }
         }
-        let Some(Reverse((t, _, i, event))) = queue.pop() else {
-            break stopping.unwrap_or(StopReason::Idle);
-        };
-        if t > end {
-            now = end;
-            break stopping.unwrap_or(StopReason::Duration);
+    }
+
+    /// Time of the next event, if any.
+    pub fn next_time(&self) -> Option<Time> {
+        self.queue.peek().map(|Reverse((t, ..))| *t)
+    }
+
+    /// Whether an async tick is under way.
+    pub fn busy(&self) -> bool {
+        self.busy.iter().any(|b| *b)
+    }
+
+    /// Starts stopping for `reason` unless already stopping.
+    pub fn stop(&mut self, reason: StopReason) {
+        self.stopping.get_or_insert(reason);
+    }
+
+    /// Runs every event due at or before `limit`, in (time, sequence) order. Returns when the
+    /// queue holds nothing more before `limit`, or when stopping and nothing is busy.
+    pub fn run_through(&mut self, limit: Time, interrupt: &AtomicBool) {
+        loop {
+            if self.stopping.is_none() {
+                if interrupt.load(Ordering::Relaxed) {
+                    self.stopping = Some(StopReason::Interrupted);
+                } else if self.control.stop_requested() {
+                    self.stopping = Some(StopReason::Requested);
+                }
+            }
+            if self.stopping.is_some() && !self.busy() {
+                return;
+            }
+            match self.next_time() {
+                Some(t) if t <= limit => {}
+                _ => return,
+            }
+            let Some(Reverse((t, _, i, event))) = self.queue.pop() else {
+                return;
+            };
+            if self.stopping.is_some() && event != Event::Complete {
+                continue;
+            }
+            self.now = t;
+            self.clock.set(t);
+            self.handle(t, i, event);
+            self.collect_wakes();
         }
-        if stopping.is_some() && event != Event::Complete {
-            continue;
-        }
-        now = t;
-        clock.set(t);
-        let actor = &mut actors[i];
-        let is_async = actor.spec.class == ExecClass::Async;
+    }
+
+    fn handle(&mut self, t: Time, i: usize, event: Event) {
+        let is_async = self.actors[i].spec.class == ExecClass::Async;
         match event {
             Event::Tick | Event::Trigger => {
                 if event == Event::Trigger {
-                    trigger_pending[i] = false;
+                    self.trigger_pending[i] = false;
                 }
-                if let (Event::Tick, Trigger::Rate { period, .. }) = (event, &actor.spec.trigger) {
-                    schedule(&mut queue, t.after(*period), i, Event::Tick);
+                if let (Event::Tick, Trigger::Rate { period, .. }) =
+                    (event, &self.actors[i].spec.trigger)
+                {
+                    let next = t.after(*period);
+                    self.schedule(next, i, Event::Tick);
                 }
-                if busy[i] {
+                let actor = &mut self.actors[i];
+                if self.busy[i] {
                     match event {
-                        Event::Trigger => rerun[i] = true,
+                        Event::Trigger => self.rerun[i] = true,
                         _ => actor.stats.overruns += 1,
                     }
                 } else if is_async {
@@ -171,44 +229,71 @@ pub fn run(
                         d.set_active(false);
                     }
                     if alive {
-                        busy[i] = true;
+                        self.busy[i] = true;
                         let compute = actor
                             .actor
                             .compute_time()
                             .unwrap_or(actor.spec.compute_time);
-                        schedule(&mut queue, t.after(compute), i, Event::Complete);
+                        self.schedule(t.after(compute), i, Event::Complete);
                     }
                 } else {
                     actor.tick();
                 }
             }
             Event::Complete => {
-                busy[i] = false;
-                if let Some(d) = &actor.deferral {
+                self.busy[i] = false;
+                if let Some(d) = &self.actors[i].deferral {
                     d.flush();
                 }
-                if std::mem::take(&mut rerun[i]) && !trigger_pending[i] {
-                    trigger_pending[i] = true;
-                    schedule(&mut queue, t, i, Event::Trigger);
+                if std::mem::take(&mut self.rerun[i]) && !self.trigger_pending[i] {
+                    self.trigger_pending[i] = true;
+                    self.schedule(t, i, Event::Trigger);
                 }
             }
         }
-        for j in std::mem::take(&mut *woken.0.lock().unwrap_or_else(PoisonError::into_inner)) {
-            if !trigger_pending[j] {
-                trigger_pending[j] = true;
-                schedule(&mut queue, t, j, Event::Trigger);
-            }
-        }
-    };
-    for a in &mut actors {
-        a.stop();
     }
-    Ok(RunReport {
-        elapsed: now.since(Time::ZERO),
-        stop,
-        actors: actors.into_iter().map(|a| a.stats).collect(),
-        digest: Some(digest.hex()),
-        messages: digest.messages(),
-        metrics: control.metrics().all(),
-    })
+
+    /// Runs the stop hooks and reports.
+    pub fn finish(mut self, stop: StopReason) -> RunReport {
+        for a in &mut self.actors {
+            a.stop();
+        }
+        RunReport {
+            elapsed: self.now.since(Time::ZERO),
+            stop,
+            actors: self.actors.into_iter().map(|a| a.stats).collect(),
+            digest: Some(self.digest.hex()),
+            messages: self.digest.messages(),
+            metrics: self.control.metrics().all(),
+        }
+    }
+}
+
+/// Runs `topology` deterministically for `options.duration` of simulated time (or until an
+/// actor asks to stop, or `options.interrupt` is set).
+pub fn run(
+    topology: &Topology,
+    registry: &Registry,
+    options: &RunOptions,
+) -> Result<RunReport, RunError> {
+    let duration = options.duration.ok_or(RunError::NoDuration)?;
+    let single = RunOptions {
+        node: None,
+        ..options.clone()
+    };
+    let (mut core, _transport) = SimCore::new(topology, registry, &single, WakeMode::Polled)?;
+    if let Some(ready) = &options.on_ready {
+        ready();
+    }
+    let end = Time::ZERO.after(duration);
+    core.run_through(end, &options.interrupt);
+    let stop = match core.stopping {
+        Some(reason) => reason,
+        None if core.next_time().is_some() => {
+            core.now = end;
+            StopReason::Duration
+        }
+        None => StopReason::Idle,
+    };
+    Ok(core.finish(stop))
 }

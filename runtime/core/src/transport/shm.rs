@@ -33,7 +33,7 @@
 
 use std::collections::HashMap;
 use std::fmt::Debug;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError, Weak};
 use std::time::Duration;
 
@@ -151,6 +151,7 @@ struct Inner {
     tap: Option<Arc<dyn Tap>>,
     publishers: Mutex<Vec<Weak<dyn UpdateConnections + Send + Sync>>>,
     polled: Mutex<Vec<PolledWake>>,
+    sent: AtomicU64,
     stop: AtomicBool,
 }
 
@@ -213,6 +214,7 @@ impl Iceoryx2Builder {
             tap: self.tap,
             publishers: Mutex::new(Vec::new()),
             polled: Mutex::new(Vec::new()),
+            sent: AtomicU64::new(0),
             stop: AtomicBool::new(false),
         });
         let weak = Arc::downgrade(&inner);
@@ -301,6 +303,11 @@ impl Iceoryx2 {
             }
             None => false,
         });
+    }
+
+    /// Messages and blobs sent through this transport so far.
+    pub fn sent(&self) -> u64 {
+        self.inner.sent.load(Ordering::Relaxed)
     }
 
     fn plan(&self, key: &TopicKey) -> TopicPlan {
@@ -570,6 +577,7 @@ struct MessageSender<M: Message> {
     notifier: Notifier<Svc>,
     stamp: Stamp,
     tap: Option<Arc<dyn Tap>>,
+    inner: Arc<Inner>,
 }
 
 impl<M: Message> Sender<M> for MessageSender<M> {
@@ -586,6 +594,7 @@ impl<M: Message> Sender<M> for MessageSender<M> {
             .write_payload(*msg)
             .send()
             .map_err(|e| backend(&self.key, "sending", e))?;
+        self.inner.sent.fetch_add(1, Ordering::Relaxed);
         let _ = self.notifier.notify();
         Ok(())
     }
@@ -628,6 +637,7 @@ struct BlobSender {
     notifier: Notifier<Svc>,
     stamp: Stamp,
     tap: Option<Arc<dyn Tap>>,
+    inner: Arc<Inner>,
 }
 
 impl Sender<Blob> for BlobSender {
@@ -661,6 +671,7 @@ impl Sender<Blob> for BlobSender {
             .write_from_slice(&blob.data)
             .send()
             .map_err(|e| backend(&self.key, "sending a blob", e))?;
+        self.inner.sent.fetch_add(1, Ordering::Relaxed);
         let _ = self.notifier.notify();
         Ok(())
     }
@@ -710,6 +721,7 @@ impl Transport for Iceoryx2 {
             notifier: self.notifier(key)?,
             stamp: Stamp::new(),
             tap: self.inner.tap.clone(),
+            inner: Arc::clone(&self.inner),
         }))
     }
 
@@ -755,6 +767,7 @@ impl Transport for Iceoryx2 {
             notifier: self.notifier(key)?,
             stamp: Stamp::new(),
             tap: self.inner.tap.clone(),
+            inner: Arc::clone(&self.inner),
         }))
     }
 
@@ -793,4 +806,49 @@ mod conformance_tests {
             .build()
             .expect("iceoryx2 transport")
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::message::Scalar;
+
+    #[test]
+    fn latest_follows_every_send_beside_a_deep_queue() {
+        let key = crate::transport::conformance::unique_key("latest-deep");
+        let mut plans = HashMap::new();
+        plans.insert(
+            key.clone(),
+            TopicPlan {
+                depth: 1024,
+                subscribers: 6,
+            },
+        );
+        let t = Iceoryx2::builder("latest-deep")
+            .plans(plans)
+            .build()
+            .expect("transport");
+        let mut tx = t.publisher::<Scalar>(&key).expect("publisher");
+        let mut latest = t
+            .subscriber::<Scalar>(&key, InputMode::Latest, None)
+            .expect("latest");
+        let mut queue = t
+            .subscriber::<Scalar>(&key, InputMode::Queue(1024), None)
+            .expect("queue");
+        for n in 1..=3000u64 {
+            let mut m = Scalar::default();
+            m.header.seq = n;
+            tx.send(&m).expect("send");
+            if n % 5 == 0 {
+                assert_eq!(
+                    latest.try_recv().map(|m| m.header.seq),
+                    Some(n),
+                    "latest at {n}"
+                );
+            }
+            if n % 500 == 0 {
+                while queue.try_recv().is_some() {}
+            }
+        }
+    }
 }

@@ -1,0 +1,317 @@
+//! Lockstep: one deterministic run on simulated time, split over several processes.
+//!
+//! Each node process runs a [`SimCore`] over its own actors; topics between nodes go over
+//! iceoryx2. A coordinator (the `runtime up` supervisor) owns simulated time and advances all
+//! nodes together, so the run stays bit-for-bit repeatable although it spans processes:
+//!
+//! 1. The coordinator picks the earliest pending event time `T` over all nodes.
+//! 2. It sends `@step T …` to each node with an event due at `T`, **one node at a time, in
+//!    file order**. A node first collects the wake-ups of messages that reached it, then runs
+//!    every event up to `T`. Because steps never overlap, what a node reads from shared memory
+//!    never depends on timing.
+//! 3. If any node sent a message across processes during the pass, every node is polled
+//!    (`@poll T`) so that the receivers schedule their triggers at `T`; a trigger at `T` makes
+//!    `T` the earliest time again, and the pass repeats.
+//!
+//! Episodes and stop requests are per process; the coordinator carries the highest episode
+//! and the stop decision from node to node in every `@step`. The run's digest is a BLAKE3
+//! hash over the nodes' digests in file order.
+//!
+//! The protocol is text lines, one command or reply per line (`@`-prefixed; a node's other
+//! output lines are its own):
+//!
+//! | from | line | meaning |
+//! |---|---|---|
+//! | node | `@ready` | actors built and started |
+//! | coordinator | `@poll T` | collect wake-ups at time `T` (ns) |
+//! | coordinator | `@step T EPISODE STOPPING` | catch up, collect wake-ups, run events ≤ `T` |
+//! | node | `@next NEXT SENT EPISODE STOP BUSY` | state after a poll or step (`NEXT` is `-` when idle) |
+//! | coordinator | `@end REASON T` | run the stop hooks; the run ended at `T` |
+//! | node | `@done DIGEST MESSAGES` | final digest and message count |
+
+use std::io::{BufRead, Write};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use super::sim::SimCore;
+use super::{RunError, RunOptions, RunReport, StopReason};
+use crate::clock::Time;
+use crate::registry::Registry;
+use crate::topology::Topology;
+use crate::transport::shm::WakeMode;
+
+/// A protocol failure: a node died, or a line made no sense.
+#[derive(Debug, thiserror::Error)]
+pub enum LockstepError {
+    /// The other side closed the connection.
+    #[error("{0} hung up")]
+    HungUp(String),
+    /// A line that is not part of the protocol.
+    #[error("{who}: unexpected line `{line}`")]
+    Protocol {
+        /// Who sent it.
+        who: String,
+        /// The line.
+        line: String,
+    },
+    /// Reading or writing failed.
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+}
+
+fn reason_name(r: StopReason) -> &'static str {
+    match r {
+        StopReason::Duration => "duration",
+        StopReason::Requested => "requested",
+        StopReason::Interrupted => "interrupted",
+        StopReason::Idle => "idle",
+    }
+}
+
+fn parse_reason(s: &str) -> Option<StopReason> {
+    Some(match s {
+        "duration" => StopReason::Duration,
+        "requested" => StopReason::Requested,
+        "interrupted" => StopReason::Interrupted,
+        "idle" => StopReason::Idle,
+        _ => return None,
+    })
+}
+
+fn state_line(core: &SimCore, sent: u64) -> String {
+    let next = core
+        .next_time()
+        .map_or_else(|| "-".to_owned(), |t| t.as_nanos().to_string());
+    format!(
+        "@next {next} {sent} {} {} {}",
+        core.control.episode(),
+        u8::from(core.control.stop_requested() || core.stopping == Some(StopReason::Requested)),
+        u8::from(core.busy())
+    )
+}
+
+/// Runs node `options.node` of `topology` under a coordinator that speaks the protocol on
+/// `commands` / `replies`. Returns the node's report when the coordinator ends the run (or
+/// hangs up).
+pub fn run_node(
+    topology: &Topology,
+    registry: &Registry,
+    options: &RunOptions,
+    commands: impl BufRead,
+    mut replies: impl Write,
+) -> Result<RunReport, RunError> {
+    let (mut core, fabric) = SimCore::new(topology, registry, options, WakeMode::Polled)?;
+    let shm = fabric.shm().cloned();
+    let sent = || shm.as_ref().map_or(0, |s| s.sent());
+    let poll = |core: &mut SimCore| {
+        if let Some(s) = &shm {
+            s.poll_wakes();
+        }
+        core.collect_wakes();
+    };
+    let io = |e: std::io::Error| RunError::Os(e);
+    writeln!(replies, "@ready").map_err(io)?;
+    replies.flush().map_err(io)?;
+    let never = AtomicBool::new(false);
+    let mut stop = StopReason::Interrupted;
+    for line in commands.lines() {
+        let line = line.map_err(io)?;
+        let words: Vec<&str> = line.split_whitespace().collect();
+        let time = |w: Option<&&str>| w.and_then(|w| w.parse::<u64>().ok()).map(Time);
+        match words.as_slice() {
+            ["@poll", t] => {
+                if let Some(t) = time(Some(t)) {
+                    core.now = core.now.max(t);
+                }
+                poll(&mut core);
+            }
+            ["@step", t, episode, stopping] => {
+                let Some(t) = time(Some(t)) else { break };
+                core.control
+                    .catch_up_episode(episode.parse().unwrap_or_default());
+                if *stopping == "1" {
+                    core.stop(StopReason::Requested);
+                }
+                core.now = core.now.max(t);
+                core.clock.set(core.now);
+                poll(&mut core);
+                core.run_through(t, &never);
+            }
+            ["@end", reason, t] => {
+                stop = parse_reason(reason).unwrap_or(StopReason::Interrupted);
+                if let Some(t) = time(Some(t)) {
+                    core.now = core.now.max(t);
+                }
+                break;
+            }
+            _ => {
+                tracing::error!("lockstep: unexpected command `{line}`; ending this node");
+                break;
+            }
+        }
+        writeln!(replies, "{}", state_line(&core, sent())).map_err(io)?;
+        replies.flush().map_err(io)?;
+    }
+    let report = core.finish(stop);
+    writeln!(
+        replies,
+        "@done {} {}",
+        report.digest.as_deref().unwrap_or("-"),
+        report.messages
+    )
+    .map_err(io)?;
+    replies.flush().map_err(io)?;
+    Ok(report)
+}
+
+/// The coordinator's end of one node.
+pub trait NodeLink {
+    /// The node's name, for errors.
+    fn name(&self) -> &str;
+    /// Sends one command line.
+    fn send(&mut self, line: &str) -> Result<(), LockstepError>;
+    /// The next protocol (`@`) line from the node; other lines are the node's own output and
+    /// are passed on by the implementation.
+    fn recv(&mut self) -> Result<String, LockstepError>;
+}
+
+#[derive(Clone, Copy, Default)]
+struct NodeState {
+    next: Option<Time>,
+    sent: u64,
+    episode: u64,
+    stop: bool,
+    busy: bool,
+}
+
+fn read_state(link: &mut dyn NodeLink) -> Result<NodeState, LockstepError> {
+    let line = link.recv()?;
+    let bad = || LockstepError::Protocol {
+        who: link.name().to_owned(),
+        line: line.clone(),
+    };
+    let w: Vec<&str> = line.split_whitespace().collect();
+    let ["@next", next, sent, episode, stop, busy] = w.as_slice() else {
+        return Err(bad());
+    };
+    Ok(NodeState {
+        next: match *next {
+            "-" => None,
+            t => Some(Time(t.parse().map_err(|_| bad())?)),
+        },
+        sent: sent.parse().map_err(|_| bad())?,
+        episode: episode.parse().map_err(|_| bad())?,
+        stop: *stop == "1",
+        busy: *busy == "1",
+    })
+}
+
+/// How a lockstep run ended.
+#[derive(Clone, Debug)]
+pub struct LockstepOutcome {
+    /// Why.
+    pub stop: StopReason,
+    /// Simulated time covered.
+    pub elapsed: std::time::Duration,
+    /// BLAKE3 over the nodes' digests, in file order.
+    pub digest: String,
+    /// Messages published by all nodes.
+    pub messages: u64,
+    /// Rounds of steps run.
+    pub steps: u64,
+}
+
+/// Drives the nodes behind `links` (in file order, each already `@ready`) through
+/// `duration` of simulated time; see the module docs.
+pub fn coordinate(
+    links: &mut [&mut dyn NodeLink],
+    duration: std::time::Duration,
+    interrupt: &AtomicBool,
+) -> Result<LockstepOutcome, LockstepError> {
+    let end = Time::ZERO.after(duration);
+    let mut states = vec![NodeState::default(); links.len()];
+    let poll_all = |links: &mut [&mut dyn NodeLink],
+                    states: &mut [NodeState],
+                    t: Time|
+     -> Result<(), LockstepError> {
+        for link in links.iter_mut() {
+            link.send(&format!("@poll {}", t.as_nanos()))?;
+        }
+        for (link, state) in links.iter_mut().zip(states.iter_mut()) {
+            *state = read_state(&mut **link)?;
+        }
+        Ok(())
+    };
+    poll_all(links, &mut states, Time::ZERO)?;
+    let mut stopping: Option<StopReason> = None;
+    let mut now = Time::ZERO;
+    let mut steps = 0u64;
+    let stop = loop {
+        if stopping.is_none() {
+            if interrupt.load(Ordering::Relaxed) {
+                stopping = Some(StopReason::Interrupted);
+            } else if states.iter().any(|s| s.stop) {
+                stopping = Some(StopReason::Requested);
+            }
+        }
+        let busy = states.iter().any(|s| s.busy);
+        if let Some(reason) = stopping
+            && !busy
+        {
+            break reason;
+        }
+        // While stopping, only nodes with async ticks under way still matter.
+        let due = states
+            .iter()
+            .filter(|s| stopping.is_none() || s.busy)
+            .filter_map(|s| s.next)
+            .min();
+        let Some(t) = due else {
+            break stopping.unwrap_or(StopReason::Idle);
+        };
+        if t > end {
+            now = end;
+            break stopping.unwrap_or(StopReason::Duration);
+        }
+        now = t;
+        let episode = states.iter().map(|s| s.episode).max().unwrap_or(0);
+        let sent_before: u64 = states.iter().map(|s| s.sent).sum();
+        for (link, state) in links.iter_mut().zip(states.iter_mut()) {
+            if state.next.is_some_and(|n| n <= t) && (stopping.is_none() || state.busy) {
+                link.send(&format!(
+                    "@step {} {episode} {}",
+                    t.as_nanos(),
+                    u8::from(stopping.is_some())
+                ))?;
+                *state = read_state(&mut **link)?;
+            }
+        }
+        steps += 1;
+        if states.iter().map(|s| s.sent).sum::<u64>() != sent_before {
+            poll_all(links, &mut states, t)?;
+        }
+    };
+    let mut hasher = blake3::Hasher::new();
+    let mut messages = 0;
+    for link in links.iter_mut() {
+        link.send(&format!("@end {} {}", reason_name(stop), now.as_nanos()))?;
+    }
+    for link in links.iter_mut() {
+        let line = link.recv()?;
+        let w: Vec<&str> = line.split_whitespace().collect();
+        let ["@done", digest, count] = w.as_slice() else {
+            return Err(LockstepError::Protocol {
+                who: link.name().to_owned(),
+                line,
+            });
+        };
+        hasher.update(digest.as_bytes());
+        messages += count.parse::<u64>().unwrap_or(0);
+    }
+    Ok(LockstepOutcome {
+        stop,
+        elapsed: now.since(Time::ZERO),
+        digest: hasher.finalize().to_hex().to_string(),
+        messages,
+        steps,
+    })
+}
