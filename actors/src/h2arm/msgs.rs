@@ -82,9 +82,6 @@ runtime_core::message! {
         pub start: [f64; 3],
         /// Its cost.
         pub cost: f64,
-        /// Wall-clock time the planner spent on it, s (so that the teacher's decision time is
-        /// known where the plan is used, whichever process planned it).
-        pub compute_s: f64,
     }
 }
 

@@ -3,7 +3,9 @@
 //! They are kept apart from messages on purpose: a measured duration differs from run to run, so
 //! it must never be published, or a deterministic run's trace digest would change. Actors record
 //! into the run's [`Metrics`] through [`Context::metrics`](crate::Context::metrics); reports read
-//! them after (or during) the run. Recording takes a lock: not for realtime ticks.
+//! them after (or during) the run. Recording takes a lock: not for realtime ticks. In a run split
+//! over processes in lockstep, each process's records are passed to the others, so every process
+//! sees the run's metrics.
 
 use std::collections::BTreeMap;
 use std::sync::{Mutex, PoisonError};
@@ -36,11 +38,41 @@ impl Summary {
 #[derive(Debug, Default)]
 pub struct Metrics {
     values: Mutex<BTreeMap<String, Summary>>,
+    /// Records to pass to the other processes of a run split over several.
+    journal: Mutex<Option<Vec<(String, f64)>>>,
 }
 
 impl Metrics {
     /// Adds `value` to the summary named `name`.
     pub fn record(&self, name: &str, value: f64) {
+        if let Some(journal) = self
+            .journal
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .as_mut()
+        {
+            journal.push((name.to_owned(), value));
+        }
+        self.record_remote(name, value);
+    }
+
+    /// Starts keeping what is recorded here for [`take_journal`](Self::take_journal).
+    pub fn enable_journal(&self) {
+        *self.journal.lock().unwrap_or_else(PoisonError::into_inner) = Some(Vec::new());
+    }
+
+    /// What was recorded here since the last call (empty unless the journal is enabled).
+    pub fn take_journal(&self) -> Vec<(String, f64)> {
+        self.journal
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .as_mut()
+            .map(std::mem::take)
+            .unwrap_or_default()
+    }
+
+    /// Adds a value recorded in another process of the run (not journaled again).
+    pub fn record_remote(&self, name: &str, value: f64) {
         let mut values = self.values.lock().unwrap_or_else(PoisonError::into_inner);
         // Allocate the key only the first time a name is seen.
         if !values.contains_key(name) {

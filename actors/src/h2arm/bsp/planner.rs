@@ -3,8 +3,8 @@
 //! Each request carries the belief to plan from. The newest request wins (older ones still
 //! queued are skipped). In deterministic mode a plan "takes" `base_ms + iterations × per_iteration_ms`
 //! of simulated time, so the rest of the system keeps running while it plans; the real compute
-//! time travels with the plan (`compute_s`), and the tracker adds it to `decision.teacher` for the
-//! study's table, so the figure is right when the planner runs in another process.
+//! time is recorded in the run's metrics under `decision.teacher` for the study's table (in a
+//! run split over processes, metrics are shared between them; see `runtime_core::exec::lockstep`).
 
 use std::time::{Duration, Instant};
 
@@ -128,6 +128,7 @@ impl Actor for Planner {
         let started = Instant::now();
         let result = plan(&m0, &cov0, &self.p.config, injected);
         let compute_s = started.elapsed().as_secs_f64();
+        ctx.metrics().record("decision.teacher", compute_s);
         ctx.metrics().record("bsp.plan_seconds", compute_s);
         self.last_iterations = result.iterations;
         let mut out = Plan {
@@ -136,7 +137,6 @@ impl Actor for Planner {
             len: result.waypoints.len().min(MAX_WAYPOINTS) as u64,
             start: m0,
             cost: result.cost,
-            compute_s,
             ..Default::default()
         };
         for (k, (w, t)) in result

@@ -147,10 +147,6 @@ impl Actor for Tracker {
         if !driving || belief.dim != 3 {
             return Ok(());
         }
-        // The planner's time counts as the teacher's decision time, wherever it planned.
-        while let Some(plan) = self.plan.recv() {
-            ctx.metrics().record("decision.teacher", plan.compute_s);
-        }
         // Adopt a plan that answers our latest request in this episode.
         if let Some(plan) = self.plan.latest().copied()
             && plan.episode == ctx.episode()

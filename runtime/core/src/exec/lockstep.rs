@@ -13,8 +13,9 @@
 //!    (`@poll T`) so that the receivers schedule their triggers at `T`; a trigger at `T` makes
 //!    `T` the earliest time again, and the pass repeats.
 //!
-//! Episodes and stop requests are per process; the coordinator carries the highest episode
-//! and the stop decision from node to node in every `@step`. The run's digest is a BLAKE3
+//! Episodes, stop requests and [metrics](crate::metrics) are per process; the coordinator
+//! carries the highest episode and the stop decision in every `@step`, and passes each node's
+//! metric records to the others before their next command. The run's digest is a BLAKE3
 //! hash over the nodes' digests in file order.
 //!
 //! The protocol is text lines, one command or reply per line (`@`-prefixed; a node's other
@@ -26,6 +27,7 @@
 //! | coordinator | `@poll T` | collect wake-ups at time `T` (ns) |
 //! | coordinator | `@step T EPISODE STOPPING` | catch up, collect wake-ups, run events ≤ `T` |
 //! | node | `@next NEXT SENT EPISODE STOP BUSY` | state after a poll or step (`NEXT` is `-` when idle) |
+//! | both | `@metric NAME VALUE` | a metric recorded in another process (before a command or `@next`) |
 //! | coordinator | `@end REASON T` | run the stop hooks; the run ended at `T` |
 //! | node | `@done DIGEST MESSAGES` | final digest and message count |
 
@@ -109,6 +111,7 @@ pub fn run_node(
         core.collect_wakes();
     };
     let io = |e: std::io::Error| RunError::Os(e);
+    core.control.metrics().enable_journal();
     writeln!(replies, "@ready").map_err(io)?;
     replies.flush().map_err(io)?;
     let never = AtomicBool::new(false);
@@ -118,6 +121,12 @@ pub fn run_node(
         let words: Vec<&str> = line.split_whitespace().collect();
         let time = |w: Option<&&str>| w.and_then(|w| w.parse::<u64>().ok()).map(Time);
         match words.as_slice() {
+            ["@metric", name, value] => {
+                if let Ok(v) = value.parse::<f64>() {
+                    core.control.metrics().record_remote(name, v);
+                }
+                continue;
+            }
             ["@poll", t] => {
                 if let Some(t) = time(Some(t)) {
                     core.now = core.now.max(t);
@@ -147,6 +156,14 @@ pub fn run_node(
                 tracing::error!("lockstep: unexpected command `{line}`; ending this node");
                 break;
             }
+        }
+        for (name, value) in core.control.metrics().take_journal() {
+            writeln!(
+                replies,
+                "@metric {} {value}",
+                name.replace(char::is_whitespace, "_")
+            )
+            .map_err(io)?;
         }
         writeln!(replies, "{}", state_line(&core, sent())).map_err(io)?;
         replies.flush().map_err(io)?;
@@ -183,8 +200,16 @@ struct NodeState {
     busy: bool,
 }
 
-fn read_state(link: &mut dyn NodeLink) -> Result<NodeState, LockstepError> {
-    let line = link.recv()?;
+/// Reads a node's `@next` reply; the `@metric` lines before it go to `metrics`.
+fn read_state(
+    link: &mut dyn NodeLink,
+    metrics: &mut Vec<String>,
+) -> Result<NodeState, LockstepError> {
+    let mut line = link.recv()?;
+    while line.starts_with("@metric ") {
+        metrics.push(line);
+        line = link.recv()?;
+    }
     let bad = || LockstepError::Protocol {
         who: link.name().to_owned(),
         line: line.clone(),
@@ -203,6 +228,51 @@ fn read_state(link: &mut dyn NodeLink) -> Result<NodeState, LockstepError> {
         stop: *stop == "1",
         busy: *busy == "1",
     })
+}
+
+/// The coordinator's view of the nodes, and the metric records on their way between them.
+struct Coordinator {
+    states: Vec<NodeState>,
+    outbox: Vec<Vec<String>>,
+}
+
+impl Coordinator {
+    /// Sends `command` to node `i`, after the metric records the others made meanwhile.
+    fn send(
+        &mut self,
+        links: &mut [&mut dyn NodeLink],
+        i: usize,
+        command: &str,
+    ) -> Result<(), LockstepError> {
+        for line in std::mem::take(&mut self.outbox[i]) {
+            links[i].send(&line)?;
+        }
+        links[i].send(command)
+    }
+
+    /// Reads node `i`'s state, passing its metric records to every other node.
+    fn read(&mut self, links: &mut [&mut dyn NodeLink], i: usize) -> Result<(), LockstepError> {
+        let mut metrics = Vec::new();
+        self.states[i] = read_state(&mut *links[i], &mut metrics)?;
+        if !metrics.is_empty() {
+            for (j, outbox) in self.outbox.iter_mut().enumerate() {
+                if j != i {
+                    outbox.extend(metrics.iter().cloned());
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn poll_all(&mut self, links: &mut [&mut dyn NodeLink], t: Time) -> Result<(), LockstepError> {
+        for i in 0..links.len() {
+            self.send(links, i, &format!("@poll {}", t.as_nanos()))?;
+        }
+        for i in 0..links.len() {
+            self.read(links, i)?;
+        }
+        Ok(())
+    }
 }
 
 /// How a lockstep run ended.
@@ -228,20 +298,11 @@ pub fn coordinate(
     interrupt: &AtomicBool,
 ) -> Result<LockstepOutcome, LockstepError> {
     let end = Time::ZERO.after(duration);
-    let mut states = vec![NodeState::default(); links.len()];
-    let poll_all = |links: &mut [&mut dyn NodeLink],
-                    states: &mut [NodeState],
-                    t: Time|
-     -> Result<(), LockstepError> {
-        for link in links.iter_mut() {
-            link.send(&format!("@poll {}", t.as_nanos()))?;
-        }
-        for (link, state) in links.iter_mut().zip(states.iter_mut()) {
-            *state = read_state(&mut **link)?;
-        }
-        Ok(())
+    let mut nodes = Coordinator {
+        states: vec![NodeState::default(); links.len()],
+        outbox: vec![Vec::new(); links.len()],
     };
-    poll_all(links, &mut states, Time::ZERO)?;
+    nodes.poll_all(links, Time::ZERO)?;
     let mut stopping: Option<StopReason> = None;
     let mut now = Time::ZERO;
     let mut steps = 0u64;
@@ -249,10 +310,11 @@ pub fn coordinate(
         if stopping.is_none() {
             if interrupt.load(Ordering::Relaxed) {
                 stopping = Some(StopReason::Interrupted);
-            } else if states.iter().any(|s| s.stop) {
+            } else if nodes.states.iter().any(|s| s.stop) {
                 stopping = Some(StopReason::Requested);
             }
         }
+        let states = &nodes.states;
         let busy = states.iter().any(|s| s.busy);
         if let Some(reason) = stopping
             && !busy
@@ -275,25 +337,31 @@ pub fn coordinate(
         now = t;
         let episode = states.iter().map(|s| s.episode).max().unwrap_or(0);
         let sent_before: u64 = states.iter().map(|s| s.sent).sum();
-        for (link, state) in links.iter_mut().zip(states.iter_mut()) {
+        for i in 0..links.len() {
+            let state = nodes.states[i];
             if state.next.is_some_and(|n| n <= t) && (stopping.is_none() || state.busy) {
-                link.send(&format!(
+                let command = format!(
                     "@step {} {episode} {}",
                     t.as_nanos(),
                     u8::from(stopping.is_some())
-                ))?;
-                *state = read_state(&mut **link)?;
+                );
+                nodes.send(links, i, &command)?;
+                nodes.read(links, i)?;
             }
         }
         steps += 1;
-        if states.iter().map(|s| s.sent).sum::<u64>() != sent_before {
-            poll_all(links, &mut states, t)?;
+        if nodes.states.iter().map(|s| s.sent).sum::<u64>() != sent_before {
+            nodes.poll_all(links, t)?;
         }
     };
     let mut hasher = blake3::Hasher::new();
     let mut messages = 0;
-    for link in links.iter_mut() {
-        link.send(&format!("@end {} {}", reason_name(stop), now.as_nanos()))?;
+    for i in 0..links.len() {
+        nodes.send(
+            links,
+            i,
+            &format!("@end {} {}", reason_name(stop), now.as_nanos()),
+        )?;
     }
     for link in links.iter_mut() {
         let line = link.recv()?;
