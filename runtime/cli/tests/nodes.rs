@@ -263,3 +263,38 @@ fn h2arm_over_three_processes_matches_one_process() {
         "the study must reach the same results"
     );
 }
+
+#[test]
+fn ctrl_c_stops_every_node_in_reverse_order() {
+    let name = format!("ctrlc-{}", std::process::id());
+    let (child, rx) = up(&name);
+    let mut seen = Vec::new();
+    let pids: Vec<i32> = ["control", "setpoint", "monitor"]
+        .iter()
+        .map(|n| pid_in(&wait_for(&rx, &mut seen, &format!("node `{n}` ready"))))
+        .collect();
+    wait_for(&rx, &mut seen, "nodes of");
+    // SAFETY: SIGINT to the supervisor we started, as a terminal's Ctrl-C would.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+    assert!(finish(child, &rx, &mut seen), "{}", seen.join("\n"));
+    let all = seen.join("\n");
+    for n in ["monitor", "setpoint", "control"] {
+        assert!(
+            all.contains(&format!("node `{n}`: 0 restart(s); stopped (exit code 0)")),
+            "{n} did not stop cleanly:\n{all}"
+        );
+    }
+    // Each node ran its stop hooks and printed its report, the last started first.
+    let report_row = |actor: &str| {
+        seen.iter()
+            .position(|l| l.starts_with(&format!("{actor} ")))
+            .unwrap_or_else(|| panic!("no report row for {actor}:\n{all}"))
+    };
+    assert!(report_row("monitor") < report_row("setpoint"), "{all}");
+    assert!(report_row("setpoint") < report_row("plant"), "{all}");
+    assert_eq!(seen.iter().filter(|l| l.contains("(Interrupted)")).count(), 3, "{all}");
+    for pid in pids {
+        // SAFETY: signal 0 only checks whether the process still exists.
+        assert_ne!(unsafe { libc::kill(pid, 0) }, 0, "node process {pid} outlived the run");
+    }
+}
