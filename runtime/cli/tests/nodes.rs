@@ -292,9 +292,17 @@ fn ctrl_c_stops_every_node_in_reverse_order() {
     };
     assert!(report_row("monitor") < report_row("setpoint"), "{all}");
     assert!(report_row("setpoint") < report_row("plant"), "{all}");
-    assert_eq!(seen.iter().filter(|l| l.contains("(Interrupted)")).count(), 3, "{all}");
+    assert_eq!(
+        seen.iter().filter(|l| l.contains("(Interrupted)")).count(),
+        3,
+        "{all}"
+    );
     for pid in pids {
         // SAFETY: signal 0 only checks whether the process still exists.
-        assert_ne!(unsafe { libc::kill(pid, 0) }, 0, "node process {pid} outlived the run");
+        assert_ne!(
+            unsafe { libc::kill(pid, 0) },
+            0,
+            "node process {pid} outlived the run"
+        );
     }
 }

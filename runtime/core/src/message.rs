@@ -331,17 +331,79 @@ pub struct Blob {
     /// What the bytes are, e.g. `safetensors` or `trajectories/v1`.
     pub format: Arc<str>,
     /// The bytes.
-    pub data: Arc<[u8]>,
+    pub data: Bytes,
 }
 
 impl Blob {
     /// A blob of `format` holding `data`.
-    pub fn new(format: &str, data: impl Into<Arc<[u8]>>) -> Self {
+    pub fn new(format: &str, data: impl Into<Bytes>) -> Self {
         Self {
             header: Header::default(),
             format: format.into(),
             data: data.into(),
         }
+    }
+}
+
+/// The bytes of a [`Blob`]: shared, immutable, cheap to clone. They live on the heap, or, for a
+/// large blob received through iceoryx2, in the publisher's shared memory (zero-copy: the
+/// sample is lent to the receiver until the last clone is dropped).
+#[derive(Clone)]
+pub struct Bytes(Arc<dyn AsRef<[u8]> + Send + Sync>);
+
+impl Bytes {
+    /// Bytes kept by `owner` (for example a shared-memory sample).
+    pub fn from_owner(owner: Arc<dyn AsRef<[u8]> + Send + Sync>) -> Self {
+        Self(owner)
+    }
+}
+
+impl std::ops::Deref for Bytes {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        (*self.0).as_ref()
+    }
+}
+
+impl AsRef<[u8]> for Bytes {
+    fn as_ref(&self) -> &[u8] {
+        self
+    }
+}
+
+impl Debug for Bytes {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Bytes({} bytes)", self.len())
+    }
+}
+
+impl PartialEq for Bytes {
+    fn eq(&self, other: &Self) -> bool {
+        self[..] == other[..]
+    }
+}
+
+impl From<Vec<u8>> for Bytes {
+    fn from(v: Vec<u8>) -> Self {
+        Self(Arc::new(v))
+    }
+}
+
+impl From<&[u8]> for Bytes {
+    fn from(v: &[u8]) -> Self {
+        Self(Arc::new(v.to_vec()))
+    }
+}
+
+impl From<Arc<[u8]>> for Bytes {
+    fn from(v: Arc<[u8]>) -> Self {
+        Self(Arc::new(v))
+    }
+}
+
+impl From<Box<[u8]>> for Bytes {
+    fn from(v: Box<[u8]>) -> Self {
+        Self(Arc::new(v))
     }
 }
 

@@ -24,9 +24,11 @@
 //! - **Blobs** are `[u8]` slice services whose pool grows by powers of two, with the blob's
 //!   format and header in a [`BlobEnvelope`].
 //!
-//! Subscribers copy the message out of shared memory when they receive it (a few hundred bytes;
-//! actors keep values across ticks), then release the sample at once, so a slow actor never
-//! holds a publisher's memory.
+//! Subscribers copy a fixed message out of shared memory when they receive it (a few hundred
+//! bytes; actors keep values across ticks), then release the sample at once. A large blob
+//! (≥ [`LEND_MIN_BYTES`]) is not copied: its sample is lent to the actor as [`Bytes`] until the
+//! last clone is dropped, at most [`MAX_LENT`] per subscriber (beyond that, blobs are copied), so
+//! an actor that keeps blobs never starves the publisher.
 //!
 //! Resources of dead processes (killed with `kill -9`) are removed when a transport starts and
 //! again when a topic cannot be opened, so leftovers in `/dev/shm` never break the next run.
@@ -50,12 +52,16 @@ use iceoryx2::service::builder::publish_subscribe::{
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
 use super::{InputMode, Receiver, Sender, Tap, TopicKey, Transport, TransportError, Wake};
-use crate::message::{BLOB_TYPE_NAME, Blob, Header, Message};
+use crate::message::{BLOB_TYPE_NAME, Blob, Bytes, Header, Message};
 
 type Svc = ipc_threadsafe::Service;
 
 /// How often quiet publishers refresh their connections (late joiners get the last value).
 pub const HOUSEKEEPING: Duration = Duration::from_millis(5);
+/// Blobs at least this large are lent from shared memory instead of copied.
+pub const LEND_MIN_BYTES: usize = 64 << 10;
+/// Most blob samples one subscriber lends out at once (more are copied).
+pub const MAX_LENT: usize = 4;
 /// Longest blob format string carried in a [`BlobEnvelope`].
 pub const MAX_FORMAT_LEN: usize = 64;
 
@@ -347,7 +353,7 @@ impl Iceoryx2 {
                     .enable_safe_overflow(true)
                     .history_size(1)
                     .subscriber_max_buffer_size(plan.depth.max(1))
-                    .subscriber_max_borrowed_samples(1)
+                    .subscriber_max_borrowed_samples(if blob { MAX_LENT + 1 } else { 1 })
                     .max_subscribers(plan.subscribers.max(1))
                     .max_publishers(1)
                     .max_nodes(plan.subscribers.max(1) + 2),
@@ -678,22 +684,61 @@ impl Sender<Blob> for BlobSender {
 }
 
 struct BlobReceiver {
-    subscriber: Subscriber<Svc, [u8], BlobEnvelope>,
+    subscriber: Arc<Subscriber<Svc, [u8], BlobEnvelope>>,
     gaps: Gaps,
+    lent: Vec<Weak<LentSample>>,
     _wake: Option<WakeGuard>,
+}
+
+/// A received blob sample lent to actors: its bytes stay in the publisher's shared memory until
+/// the last [`Bytes`] clone of it is dropped, then the sample goes back.
+struct LentSample {
+    sample: iceoryx2::sample::Sample<Svc, [u8], BlobEnvelope>,
+    _subscriber: Arc<Subscriber<Svc, [u8], BlobEnvelope>>,
+}
+
+// SAFETY: with `ipc_threadsafe` the subscriber state a sample refers to is behind a mutex, and
+// its payload is shared memory mapped for as long as the sample (and the subscriber it keeps
+// alive) lives, so reading it or releasing it from another thread is sound. The sample is
+// never mutated.
+unsafe impl Send for LentSample {}
+// SAFETY: see above; shared access only reads the payload.
+unsafe impl Sync for LentSample {}
+
+impl AsRef<[u8]> for LentSample {
+    fn as_ref(&self) -> &[u8] {
+        self.sample.payload()
+    }
+}
+
+impl BlobReceiver {
+    /// Lends a sample if it is large and few are lent already; otherwise copies it, so that
+    /// actors holding many blobs never exhaust the subscriber's borrowing limit.
+    fn bytes(&mut self, sample: iceoryx2::sample::Sample<Svc, [u8], BlobEnvelope>) -> Bytes {
+        self.lent.retain(|w| w.strong_count() > 0);
+        if sample.payload().len() < LEND_MIN_BYTES || self.lent.len() >= MAX_LENT {
+            return Bytes::from(sample.payload());
+        }
+        let lent = Arc::new(LentSample {
+            sample,
+            _subscriber: Arc::clone(&self.subscriber),
+        });
+        self.lent.push(Arc::downgrade(&lent));
+        Bytes::from_owner(lent)
+    }
 }
 
 impl Receiver<Blob> for BlobReceiver {
     fn try_recv(&mut self) -> Option<Blob> {
         loop {
             let sample = self.subscriber.receive().ok()??;
-            let h = sample.user_header();
+            let h = *sample.user_header();
             if !self.gaps.accept(&h.envelope) {
                 continue;
             }
             let len = (h.format_len as usize).min(MAX_FORMAT_LEN);
-            let format = String::from_utf8_lossy(&h.format[..len]);
-            let mut blob = Blob::new(&format, sample.payload());
+            let format = String::from_utf8_lossy(&h.format[..len]).into_owned();
+            let mut blob = Blob::new(&format, self.bytes(sample));
             blob.header = h.header;
             return Some(blob);
         }
@@ -786,8 +831,9 @@ impl Transport for Iceoryx2 {
             .create()
             .map_err(|e| backend(key, "creating the subscriber", e))?;
         Ok(Box::new(BlobReceiver {
-            subscriber,
+            subscriber: Arc::new(subscriber),
             gaps: Gaps::new(mode),
+            lent: Vec::new(),
             _wake: self.listen(key, wake)?,
         }))
     }
@@ -850,5 +896,61 @@ mod tests {
                 while queue.try_recv().is_some() {}
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod blob_tests {
+    use super::*;
+
+    #[test]
+    fn a_64_mib_blob_arrives_whole() {
+        let key = crate::transport::conformance::unique_key("blob-64m");
+        let t = Iceoryx2::builder("blob-64m")
+            .default_plan(TopicPlan {
+                depth: 2,
+                subscribers: 2,
+            })
+            .build()
+            .expect("transport");
+        let mut tx = t.blob_publisher(&key).expect("publisher");
+        let mut rx = t
+            .blob_subscriber(&key, InputMode::Latest, None)
+            .expect("subscriber");
+        let data: Vec<u8> = (0..64usize << 20).map(|i| (i % 251) as u8).collect();
+        tx.send(&Blob::new("weights/safetensors", data.clone()))
+            .expect("send 64 MiB");
+        let got = rx.try_recv().expect("the blob arrived");
+        assert_eq!(&*got.format, "weights/safetensors");
+        assert!(got.data[..] == data[..], "64 MiB arrived changed");
+    }
+
+    #[test]
+    fn an_actor_holding_many_large_blobs_never_starves_the_publisher() {
+        let key = crate::transport::conformance::unique_key("blob-hold");
+        let t = Iceoryx2::builder("blob-hold")
+            .default_plan(TopicPlan {
+                depth: 16,
+                subscribers: 2,
+            })
+            .build()
+            .expect("transport");
+        let mut tx = t.blob_publisher(&key).expect("publisher");
+        let mut rx = t
+            .blob_subscriber(&key, InputMode::Queue(16), None)
+            .expect("subscriber");
+        let mut held = Vec::new();
+        for k in 0..(MAX_LENT as u8 + 6) {
+            let data = vec![k; LEND_MIN_BYTES * 2];
+            tx.send(&Blob::new("test/bytes", data)).expect("send");
+            held.push(rx.try_recv().expect("arrived"));
+        }
+        for (k, b) in held.iter().enumerate() {
+            assert!(b.data.iter().all(|&x| x == k as u8), "blob {k} changed");
+        }
+        drop(held);
+        tx.send(&Blob::new("test/bytes", vec![9; LEND_MIN_BYTES]))
+            .expect("send after release");
+        assert_eq!(rx.try_recv().map(|b| b.data[0]), Some(9));
     }
 }

@@ -1,0 +1,476 @@
+//! Across processes on one host: the runtime's iceoryx2 transport next to raw iceoryx2, measured
+//! in the same run (this machine is shared and noisy: read the ratios).
+//!
+//! Run: `cargo bench -p runtime-core --bench shm` (add `-- --quick` for a short run).
+//!
+//! - **One-way latency**: ping-pong between this process and an echo process (which this
+//!   binary starts as itself), half the round trip, for payloads from 64 B to 4 MB (fixed
+//!   messages up to 64 KB, blobs above). Both sides poll; both write the payload into a loaned
+//!   sample on every send. The runtime's subscriber also copies the message out of shared
+//!   memory (actors keep values across ticks), raw iceoryx2 reads it in place.
+//! - **Throughput**: a burst into a queue subscriber in the echo process.
+//! - **Fan-out**: one publisher, 1, 4 and 16 echo processes; the time until all have answered.
+
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::*;
+use runtime_core::Message;
+use runtime_core::message::{Blob, Header};
+use runtime_core::transport::shm::{Iceoryx2, TopicPlan};
+use runtime_core::transport::{InputMode, Receiver, TopicKey, Transport};
+
+runtime_core::message! {
+    /// 64 bytes.
+    pub struct P64 = "bench.P64" { pub header: Header, pub data: [u64; 5] }
+}
+runtime_core::message! {
+    /// 1 KiB.
+    pub struct P1K = "bench.P1K" { pub header: Header, pub data: [[u64; 25]; 5] }
+}
+runtime_core::message! {
+    /// 16 KiB (plus the header).
+    pub struct P16K = "bench.P16K" { pub header: Header, pub data: [[[u64; 32]; 32]; 2] }
+}
+runtime_core::message! {
+    /// 64 KiB (plus the header).
+    pub struct P64K = "bench.P64K" { pub header: Header, pub data: [[[u64; 32]; 32]; 8] }
+}
+
+const ROLE: &str = "RT_SHM_BENCH_ROLE";
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    sorted[((sorted.len() as f64 - 1.0) * p).round() as usize]
+}
+
+struct Stats {
+    p50: f64,
+    p99: f64,
+    p999: f64,
+}
+
+fn stats(mut v: Vec<f64>) -> Stats {
+    v.sort_by(f64::total_cmp);
+    Stats {
+        p50: percentile(&v, 0.5),
+        p99: percentile(&v, 0.99),
+        p999: percentile(&v, 0.999),
+    }
+}
+
+fn key(run: &str, port: &str) -> TopicKey {
+    TopicKey::new(run, "bench", port)
+}
+
+fn transport(name: &str, subscribers: usize) -> Iceoryx2 {
+    Iceoryx2::builder(name)
+        .default_plan(TopicPlan {
+            depth: 1024,
+            subscribers: subscribers + 2,
+        })
+        .build()
+        .expect("iceoryx2 transport")
+}
+
+fn spin<T>(mut f: impl FnMut() -> Option<T>) -> T {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut n = 0u32;
+    loop {
+        if let Some(v) = f() {
+            return v;
+        }
+        n += 1;
+        if n % 64 == 0 {
+            std::thread::yield_now();
+            assert!(Instant::now() < deadline, "no answer within 20 s");
+        }
+    }
+}
+
+fn spawn(role: &str, args: &[String]) -> Child {
+    Command::new(std::env::current_exe().expect("bench exe"))
+        .env(ROLE, role)
+        .args(args)
+        .spawn()
+        .expect("start the echo process")
+}
+
+/// Raw iceoryx2 service for payload `M` (the same struct, the same settings).
+fn raw_service<M: Message>(
+    node: &Node<ipc::Service>,
+    name: &str,
+    subs: usize,
+) -> iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, M, ()> {
+    node.service_builder(&name.try_into().expect("name"))
+        .publish_subscribe::<M>()
+        .enable_safe_overflow(true)
+        .history_size(1)
+        .subscriber_max_buffer_size(1024)
+        .max_subscribers(subs + 2)
+        .max_publishers(1)
+        .open_or_create()
+        .expect("raw service")
+}
+
+fn raw_slices(
+    node: &Node<ipc::Service>,
+    name: &str,
+) -> iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [u8], ()> {
+    node.service_builder(&name.try_into().expect("name"))
+        .publish_subscribe::<[u8]>()
+        .enable_safe_overflow(true)
+        .history_size(1)
+        .subscriber_max_buffer_size(16)
+        .max_subscribers(4)
+        .max_publishers(1)
+        .open_or_create()
+        .expect("raw slice service")
+}
+
+fn raw_node() -> Node<ipc::Service> {
+    NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .expect("raw node")
+}
+
+// ---- the echo process ---------------------------------------------------------------------
+
+fn echo_ours<M: Message>(run: &str, id: &str, count: u64) {
+    let t = transport(&format!("echo-{id}"), 16);
+    let mut rx = t
+        .subscriber::<M>(&key(run, "ping"), InputMode::Queue(1024), None)
+        .expect("ping subscriber");
+    let mut tx = t
+        .publisher::<M>(&key(run, &format!("pong{id}")))
+        .expect("pong");
+    for _ in 0..count {
+        let m = spin(|| rx.try_recv());
+        tx.send(&m).expect("pong");
+    }
+}
+
+fn echo_raw<M: Message>(run: &str, id: &str, count: u64) {
+    let node = raw_node();
+    let ping = raw_service::<M>(&node, &format!("raw/{run}/ping"), 16);
+    let pong = raw_service::<M>(&node, &format!("raw/{run}/pong{id}"), 16);
+    let sub = ping
+        .subscriber_builder()
+        .buffer_size(1024)
+        .create()
+        .expect("sub");
+    let publ = pong.publisher_builder().create().expect("pub");
+    let mut reply = <M as bytemuck::Zeroable>::zeroed();
+    for _ in 0..count {
+        let sample = spin(|| sub.receive().expect("receive"));
+        reply.header_mut().seq = sample.payload().header().seq;
+        drop(sample);
+        publ.loan_uninit()
+            .expect("loan")
+            .write_payload(reply)
+            .send()
+            .expect("send");
+    }
+}
+
+fn echo_blob_ours(run: &str, count: u64) {
+    let t = transport("echo-blob", 16);
+    let mut rx = t
+        .blob_subscriber(&key(run, "ping"), InputMode::Queue(8), None)
+        .expect("blob subscriber");
+    let mut tx = t.blob_publisher(&key(run, "pong0")).expect("blob pong");
+    for _ in 0..count {
+        let b = spin(|| rx.try_recv());
+        tx.send(&b).expect("pong");
+    }
+}
+
+fn echo_blob_raw(run: &str, count: u64, len: usize) {
+    let node = raw_node();
+    let ping = raw_slices(&node, &format!("raw/{run}/ping"));
+    let pong = raw_slices(&node, &format!("raw/{run}/pong0"));
+    let sub = ping
+        .subscriber_builder()
+        .buffer_size(8)
+        .create()
+        .expect("sub");
+    let publ = pong
+        .publisher_builder()
+        .initial_max_slice_len(len)
+        .create()
+        .expect("pub");
+    let reply = vec![0u8; len];
+    for _ in 0..count {
+        let sample = spin(|| sub.receive().expect("receive"));
+        let first = sample.payload()[0];
+        drop(sample);
+        let mut out = publ
+            .loan_slice_uninit(len)
+            .expect("loan")
+            .write_from_slice(&reply);
+        out.payload_mut()[0] = first;
+        out.send().expect("send");
+    }
+}
+
+fn echo_main(role: &str, args: &[String]) {
+    let (run, id, count) = (&args[0], &args[1], args[2].parse().expect("count"));
+    match role {
+        "ours-64" => echo_ours::<P64>(run, id, count),
+        "ours-1k" => echo_ours::<P1K>(run, id, count),
+        "ours-16k" => echo_ours::<P16K>(run, id, count),
+        "ours-64k" => echo_ours::<P64K>(run, id, count),
+        "raw-64" => echo_raw::<P64>(run, id, count),
+        "raw-1k" => echo_raw::<P1K>(run, id, count),
+        "raw-16k" => echo_raw::<P16K>(run, id, count),
+        "raw-64k" => echo_raw::<P64K>(run, id, count),
+        "ours-blob" => echo_blob_ours(run, count),
+        "raw-blob" => echo_blob_raw(run, count, args[3].parse().expect("len")),
+        other => panic!("unknown role {other}"),
+    }
+}
+
+// ---- the measuring process -----------------------------------------------------------------
+
+fn run_name(what: &str) -> String {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static N: AtomicU64 = AtomicU64::new(0);
+    let n = N.fetch_add(1, Ordering::Relaxed);
+    format!("shmbench-{}-{what}-{n}", std::process::id())
+}
+
+/// One-way latencies (µs) of `rounds` ping-pongs through the runtime, with `fan` echoes.
+fn ping_ours<M: Message>(role: &str, rounds: u64, fan: usize) -> Vec<f64> {
+    let run = run_name(&format!("{role}-{fan}"));
+    let t = transport("ping-ours", 16);
+    let mut tx = t.publisher::<M>(&key(&run, "ping")).expect("ping");
+    let mut rxs: Vec<Box<dyn Receiver<M>>> = (0..fan)
+        .map(|i| {
+            t.subscriber::<M>(
+                &key(&run, &format!("pong{i}")),
+                InputMode::Queue(1024),
+                None,
+            )
+            .expect("pong subscriber")
+        })
+        .collect();
+    let warm = 200;
+    let children: Vec<Child> = (0..fan)
+        .map(|i| {
+            spawn(
+                role,
+                &[run.clone(), i.to_string(), (rounds + warm).to_string()],
+            )
+        })
+        .collect();
+    std::thread::sleep(Duration::from_millis(300));
+    let mut m = <M as bytemuck::Zeroable>::zeroed();
+    let mut out = Vec::with_capacity(rounds as usize);
+    for n in 0..rounds + warm {
+        m.header_mut().seq = n + 1;
+        let t0 = Instant::now();
+        tx.send(&m).expect("ping");
+        for rx in &mut rxs {
+            spin(|| rx.try_recv().filter(|r| r.header().seq == n + 1));
+        }
+        if n >= warm {
+            out.push(t0.elapsed().as_secs_f64() * 1e6 / 2.0);
+        }
+    }
+    reap(children);
+    out
+}
+
+fn ping_raw<M: Message>(role: &str, rounds: u64, fan: usize) -> Vec<f64> {
+    let run = run_name(&format!("{role}-{fan}"));
+    let node = raw_node();
+    let ping = raw_service::<M>(&node, &format!("raw/{run}/ping"), 16);
+    let publ = ping.publisher_builder().create().expect("pub");
+    let subs: Vec<_> = (0..fan)
+        .map(|i| {
+            raw_service::<M>(&node, &format!("raw/{run}/pong{i}"), 16)
+                .subscriber_builder()
+                .buffer_size(1024)
+                .create()
+                .expect("sub")
+        })
+        .collect();
+    let warm = 200;
+    let children: Vec<Child> = (0..fan)
+        .map(|i| {
+            spawn(
+                role,
+                &[run.clone(), i.to_string(), (rounds + warm).to_string()],
+            )
+        })
+        .collect();
+    std::thread::sleep(Duration::from_millis(300));
+    let mut m = <M as bytemuck::Zeroable>::zeroed();
+    let mut out = Vec::with_capacity(rounds as usize);
+    for n in 0..rounds + warm {
+        m.header_mut().seq = n + 1;
+        let t0 = Instant::now();
+        publ.loan_uninit()
+            .expect("loan")
+            .write_payload(m)
+            .send()
+            .expect("send");
+        for sub in &subs {
+            spin(|| {
+                sub.receive()
+                    .expect("receive")
+                    .filter(|s| s.payload().header().seq == n + 1)
+            });
+        }
+        if n >= warm {
+            out.push(t0.elapsed().as_secs_f64() * 1e6 / 2.0);
+        }
+    }
+    reap(children);
+    out
+}
+
+fn ping_blob_ours(len: usize, rounds: u64) -> Vec<f64> {
+    let run = run_name(&format!("blob-ours-{len}"));
+    let t = transport("ping-blob", 16);
+    let mut tx = t.blob_publisher(&key(&run, "ping")).expect("ping");
+    let mut rx = t
+        .blob_subscriber(&key(&run, "pong0"), InputMode::Queue(8), None)
+        .expect("pong");
+    let warm = 10;
+    let child = spawn(
+        "ours-blob",
+        &[run.clone(), "0".into(), (rounds + warm).to_string()],
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let mut data = vec![0u8; len];
+    let mut out = Vec::new();
+    for n in 0..rounds + warm {
+        data[0] = n as u8;
+        let blob = Blob::new("bench/bytes", data.clone());
+        let t0 = Instant::now();
+        tx.send(&blob).expect("send");
+        spin(|| rx.try_recv().filter(|b| b.data[0] == n as u8));
+        if n >= warm {
+            out.push(t0.elapsed().as_secs_f64() * 1e6 / 2.0);
+        }
+    }
+    reap(vec![child]);
+    out
+}
+
+fn ping_blob_raw(len: usize, rounds: u64) -> Vec<f64> {
+    let run = run_name(&format!("blob-raw-{len}"));
+    let node = raw_node();
+    let publ = raw_slices(&node, &format!("raw/{run}/ping"))
+        .publisher_builder()
+        .initial_max_slice_len(len)
+        .create()
+        .expect("pub");
+    let sub = raw_slices(&node, &format!("raw/{run}/pong0"))
+        .subscriber_builder()
+        .buffer_size(8)
+        .create()
+        .expect("sub");
+    let warm = 10;
+    let child = spawn(
+        "raw-blob",
+        &[
+            run.clone(),
+            "0".into(),
+            (rounds + warm).to_string(),
+            len.to_string(),
+        ],
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let mut data = vec![0u8; len];
+    let mut out = Vec::new();
+    for n in 0..rounds + warm {
+        data[0] = n as u8;
+        let t0 = Instant::now();
+        publ.loan_slice_uninit(len)
+            .expect("loan")
+            .write_from_slice(&data)
+            .send()
+            .expect("send");
+        spin(|| {
+            sub.receive()
+                .expect("receive")
+                .filter(|s| s.payload()[0] == n as u8)
+        });
+        if n >= warm {
+            out.push(t0.elapsed().as_secs_f64() * 1e6 / 2.0);
+        }
+    }
+    reap(vec![child]);
+    out
+}
+
+fn reap(children: Vec<Child>) {
+    for mut c in children {
+        let _ = c.wait();
+    }
+}
+
+fn latency_row(name: &str, ours: Vec<f64>, raw: Vec<f64>) {
+    let (o, r) = (stats(ours), stats(raw));
+    println!(
+        "| {name:<22} | {:>8.2} | {:>8.2} | {:>8.2} | {:>8.2} | {:>8.2} | {:>8.2} | {:>5.2}× |",
+        o.p50,
+        o.p99,
+        o.p999,
+        r.p50,
+        r.p99,
+        r.p999,
+        o.p50 / r.p50
+    );
+}
+
+/// Alternates the two sides in three parts, so that drift on a shared machine hits both alike.
+fn fixed<M: Message>(label: &str, role: &str, rounds: u64, fan: usize) {
+    let (mut ours, mut raw) = (Vec::new(), Vec::new());
+    for _ in 0..3 {
+        ours.extend(ping_ours::<M>(&format!("ours-{role}"), rounds / 3, fan));
+        raw.extend(ping_raw::<M>(&format!("raw-{role}"), rounds / 3, fan));
+    }
+    let name = format!("{label} ({} B), {fan} sub", size_of::<M>());
+    latency_row(&name, ours, raw);
+}
+
+fn main() {
+    set_log_level(LogLevel::Error);
+    if let Ok(role) = std::env::var(ROLE) {
+        let args: Vec<String> = std::env::args().skip(1).collect();
+        echo_main(&role, &args);
+        return;
+    }
+    let quick = std::env::args().any(|a| a == "--quick");
+    let rounds = if quick { 2_000 } else { 20_000 };
+    println!("one-way latency across processes, µs (half a ping-pong; both sides poll)\n");
+    println!(
+        "| payload                | ours p50 | ours p99 | ours p99.9 | raw p50 | raw p99 | raw p99.9 | p50 ratio |"
+    );
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|");
+    fixed::<P64>("64 B", "64", rounds, 1);
+    fixed::<P1K>("1 KiB", "1k", rounds, 1);
+    fixed::<P16K>("16 KiB", "16k", rounds, 1);
+    fixed::<P64K>("64 KiB", "64k", rounds / 2, 1);
+    for len in [1 << 20, 4 << 20] {
+        let n = if quick { 50 } else { 300 };
+        let (mut ours, mut raw) = (Vec::new(), Vec::new());
+        for _ in 0..3 {
+            ours.extend(ping_blob_ours(len, n / 3));
+            raw.extend(ping_blob_raw(len, n / 3));
+        }
+        latency_row(&format!("blob {} MiB, 1 sub", len >> 20), ours, raw);
+    }
+    println!("\nfan-out: time until every subscriber has answered, halved, µs\n");
+    println!(
+        "| payload                | ours p50 | ours p99 | ours p99.9 | raw p50 | raw p99 | raw p99.9 | p50 ratio |"
+    );
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|");
+    for fan in [1, 4, 16] {
+        let n = (rounds / fan as u64).max(200);
+        fixed::<P64>("64 B", "64", n, fan);
+    }
+}
