@@ -5,6 +5,7 @@
 
 mod kinds;
 mod lockstep;
+mod messages;
 mod summary;
 mod supervisor;
 
@@ -84,6 +85,8 @@ enum Command {
         /// Show only this kind.
         name: Option<String>,
     },
+    /// Print the byte layout of every message type (for clients in other languages).
+    Messages,
     /// Draw a topology as a graph.
     Graph {
         /// The topology file.
@@ -207,6 +210,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             print!("{}", kinds::render(&registry, name.as_deref()));
         }
+        Command::Messages => print!("{}", messages::render(&actors::registry())),
         Command::Graph { file, format } => {
             let Some(t) = load(&file)? else {
                 return Ok(ExitCode::FAILURE);

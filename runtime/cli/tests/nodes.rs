@@ -306,3 +306,51 @@ fn ctrl_c_stops_every_node_in_reverse_order() {
         );
     }
 }
+
+/// A client in another language (Python, iceoryx2's bindings) reads a running topology's topic
+/// from the documented layouts. Runs where `RUNTIME_TEST_PYTHON` names a Python with `iceoryx2`
+/// installed (`.ci/run` sets one up).
+#[test]
+fn a_python_client_subscribes_to_a_running_topology() {
+    let Ok(python) = std::env::var("RUNTIME_TEST_PYTHON") else {
+        eprintln!("RUNTIME_TEST_PYTHON is not set: the Python client test did not run");
+        return;
+    };
+    let name = format!("python-{}", std::process::id());
+    let (child, rx) = up(&name);
+    let mut seen = Vec::new();
+    wait_for(&rx, &mut seen, "nodes of");
+    let out = Command::new(python)
+        .args([
+            "docs/examples/subscribe.py",
+            &name,
+            "sensor",
+            "measurement",
+            "20",
+        ])
+        .current_dir(root())
+        .output()
+        .expect("run the Python client");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let values: Vec<f64> = stdout
+        .lines()
+        .filter_map(|l| l.rsplit(' ').next()?.parse().ok())
+        .collect();
+    assert_eq!(values.len(), 20, "{stdout}");
+    // Positions of the mass near its ±0.5 m setpoints, not garbage from a wrong layout.
+    assert!(values.iter().all(|v| v.abs() < 1.0), "{stdout}");
+    let seqs: Vec<u64> = stdout
+        .lines()
+        .filter_map(|l| l.split(' ').nth(1)?.parse().ok())
+        .collect();
+    assert!(
+        seqs.windows(2).all(|w| w[1] > w[0]),
+        "sequence must increase: {stdout}"
+    );
+    assert!(finish(child, &rx, &mut seen));
+}

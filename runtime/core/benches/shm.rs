@@ -10,6 +10,8 @@
 //!   memory (actors keep values across ticks), raw iceoryx2 reads it in place.
 //! - **Throughput**: a burst into a queue subscriber in the echo process.
 //! - **Fan-out**: one publisher, 1, 4 and 16 echo processes; the time until all have answered.
+//!
+//! The measuring process is pinned to CPU 0 and the echo processes to CPU 1.
 
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
@@ -80,7 +82,7 @@ fn spin<T>(mut f: impl FnMut() -> Option<T>) -> T {
             return v;
         }
         n += 1;
-        if n % 64 == 0 {
+        if n.is_multiple_of(64) {
             std::thread::yield_now();
             assert!(Instant::now() < deadline, "no answer within 20 s");
         }
@@ -437,13 +439,27 @@ fn fixed<M: Message>(label: &str, role: &str, rounds: u64, fan: usize) {
     latency_row(&name, ours, raw);
 }
 
+/// Pins this process to `cpu` (where permitted), so that the two ends of a ping-pong do not
+/// share a core by chance: the same for both sides of each comparison.
+fn pin(cpu: usize) {
+    // SAFETY: cpu_set_t is plain data; sched_setaffinity reads it for this process.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set);
+    }
+}
+
 fn main() {
     set_log_level(LogLevel::Error);
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
     if let Ok(role) = std::env::var(ROLE) {
+        pin(1 % cpus);
         let args: Vec<String> = std::env::args().skip(1).collect();
         echo_main(&role, &args);
         return;
     }
+    pin(0);
     let quick = std::env::args().any(|a| a == "--quick");
     let rounds = if quick { 2_000 } else { 20_000 };
     println!("one-way latency across processes, µs (half a ping-pong; both sides poll)\n");

@@ -83,6 +83,9 @@ pub trait Message:
     fn header(&self) -> &Header;
     /// The message's header, mutable (the output port stamps it).
     fn header_mut(&mut self) -> &mut Header;
+    /// The fields in declaration order, with their byte offsets (the layout a client in another
+    /// language reads; `runtime messages` prints it).
+    const FIELDS: &'static [Field];
     /// The message viewed as bytes (for zenoh, digests and recordings).
     fn as_bytes(&self) -> &[u8] {
         bytemuck::bytes_of(self)
@@ -91,6 +94,19 @@ pub trait Message:
     fn from_bytes(bytes: &[u8]) -> Option<Self> {
         bytemuck::try_pod_read_unaligned(bytes).ok()
     }
+}
+
+/// One field of a message's layout.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Field {
+    /// Its name.
+    pub name: &'static str,
+    /// Its Rust type as declared, e.g. `[f64; 3]`.
+    pub ty: &'static str,
+    /// Byte offset from the start of the message.
+    pub offset: usize,
+    /// Size in bytes.
+    pub size: usize,
 }
 
 /// Declares a message type: `#[repr(C)]`, Pod, ZeroCopySend with the given type name, serde,
@@ -163,6 +179,20 @@ macro_rules! message {
 
         impl $crate::Message for $name {
             const TYPE_NAME: &'static str = $type_name;
+            const FIELDS: &'static [$crate::message::Field] = &[
+                $crate::message::Field {
+                    name: "header",
+                    ty: stringify!($htype),
+                    offset: ::core::mem::offset_of!($name, header),
+                    size: ::core::mem::size_of::<$htype>(),
+                },
+                $( $crate::message::Field {
+                    name: stringify!($field),
+                    ty: stringify!($ftype),
+                    offset: ::core::mem::offset_of!($name, $field),
+                    size: ::core::mem::size_of::<$ftype>(),
+                }, )*
+            ];
             fn header(&self) -> &$crate::Header {
                 &self.header
             }

@@ -10,7 +10,7 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex, PoisonError};
 
 use crate::clock::Clock;
-use crate::message::{BLOB_TYPE_NAME, Blob, Header, Message, source_id};
+use crate::message::{BLOB_TYPE_NAME, Blob, Field, Header, Message, source_id};
 use crate::transport::fabric::Fabric;
 use crate::transport::inproc::InProcess;
 use crate::transport::{InputMode, Receiver, Sender, TopicKey, Transport, TransportError, Wake};
@@ -39,6 +39,10 @@ pub struct PortSpec {
     pub required: bool,
     /// One line on what flows through it.
     pub doc: &'static str,
+    /// The message layout (empty for blobs).
+    pub fields: &'static [Field],
+    /// The message size in bytes (zero for blobs).
+    pub size: usize,
 }
 
 impl PortSpec {
@@ -51,6 +55,8 @@ impl PortSpec {
             mode: InputMode::Latest,
             required: true,
             doc,
+            fields: M::FIELDS,
+            size: size_of::<M>(),
         }
     }
     /// A required queue input of `M` with `depth` slots.
@@ -62,6 +68,8 @@ impl PortSpec {
             mode: InputMode::Queue(depth),
             required: true,
             doc,
+            fields: M::FIELDS,
+            size: size_of::<M>(),
         }
     }
     /// An output of `M`.
@@ -73,6 +81,8 @@ impl PortSpec {
             mode: InputMode::Latest,
             required: false,
             doc,
+            fields: M::FIELDS,
+            size: size_of::<M>(),
         }
     }
     /// A required blob input.
@@ -84,6 +94,8 @@ impl PortSpec {
             mode,
             required: true,
             doc,
+            fields: &[],
+            size: 0,
         }
     }
     /// A blob output.
@@ -95,6 +107,8 @@ impl PortSpec {
             mode: InputMode::Latest,
             required: false,
             doc,
+            fields: &[],
+            size: 0,
         }
     }
     /// The same input, but the topology may leave it unconnected.
