@@ -224,3 +224,14 @@ fn ctrl_c_stops_a_wall_clock_run_cleanly() {
         "{stdout}"
     );
 }
+
+#[test]
+fn docs_messages_md_is_the_output_of_runtime_messages() {
+    let out = runtime(&["messages"]);
+    assert!(out.status.success());
+    let doc = std::fs::read_to_string(root().join("docs/messages.md")).expect("docs/messages.md");
+    assert!(
+        text(&out.stdout) == doc,
+        "docs/messages.md is stale: regenerate it with `runtime messages > docs/messages.md`"
+    );
+}
