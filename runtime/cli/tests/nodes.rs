@@ -217,6 +217,14 @@ fn a_lockstep_run_over_three_processes_repeats_its_digest() {
     let first = run(&format!("lockstep-a-{pid}"));
     assert_eq!(first, run(&format!("lockstep-b-{pid}")));
     assert_ne!(first.len(), 0);
+    // Two copies at once under different names do not hear each other: each repeats the
+    // digest of the run alone (topic names, not the digest, carry the topology's name).
+    let (c, d) = std::thread::scope(|s| {
+        let c = s.spawn(|| run(&format!("lockstep-c-{pid}")));
+        let d = s.spawn(|| run(&format!("lockstep-d-{pid}")));
+        (c.join().expect("copy c"), d.join().expect("copy d"))
+    });
+    assert_eq!((c.as_str(), d.as_str()), (first.as_str(), first.as_str()));
 }
 
 /// The study table without the columns that include measured wall-clock time: controller,

@@ -70,9 +70,11 @@ pub fn fabric(
         return Err(RunError::UnknownNode(node.to_owned()));
     }
     let mine = |actor: &str| topology.actor(actor).is_some_and(|a| a.node == node);
-    if let Some(l) = topology.links.iter().find(|l| {
-        l.carrier == Carrier::Zenoh && (mine(&l.from_actor) || mine(&l.to_actor))
-    }) {
+    if let Some(l) = topology
+        .links
+        .iter()
+        .find(|l| l.carrier == Carrier::Zenoh && (mine(&l.from_actor) || mine(&l.to_actor)))
+    {
         return Err(RunError::Transport(format!(
             "link {}.{} -> {}.{} crosses hosts, and this build has no zenoh transport yet",
             l.from_actor, l.from_port, l.to_actor, l.to_port
