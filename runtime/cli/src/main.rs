@@ -339,6 +339,12 @@ fn run_node(
             names.join(", ")
         );
     }
+    if t.clock == ClockMode::Sim && !lockstep {
+        anyhow::bail!(
+            "`{}` runs on simulated time: its nodes take their time from `runtime up`, which starts them with --lockstep",
+            t.name
+        );
+    }
     let registry = actors::registry();
     let options = RunOptions {
         duration: duration.map(Duration::from_secs_f64).or(t.duration),

@@ -235,3 +235,28 @@ fn docs_messages_md_is_the_output_of_runtime_messages() {
         "docs/messages.md is stale: regenerate it with `runtime messages > docs/messages.md`"
     );
 }
+
+#[test]
+fn node_and_name_mistakes_get_clear_errors() {
+    let cases: [(&[&str], &str); 3] = [
+        (
+            &["node", "topology/mass_spring_nodes.yaml", "--node", "nope"],
+            "has no node `nope`; its nodes are: control, setpoint, monitor",
+        ),
+        (
+            &["node", "topology/h2arm_quick.yaml", "--node", "planner"],
+            "runs on simulated time",
+        ),
+        (
+            &["up", "topology/mass_spring_nodes.yaml", "--name", "a/b"],
+            "--name `a/b`: use 1 to 64 letters",
+        ),
+    ];
+    for (args, expected) in cases {
+        let out = runtime(args);
+        assert!(!out.status.success(), "{args:?} must fail");
+        let stderr = text(&out.stderr);
+        assert!(stderr.contains(expected), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    }
+}
