@@ -7,7 +7,7 @@
 
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::process::CommandExt;
-use std::process::{Child, ChildStdin, Command, Stdio};
+use std::process::{Child, ChildStdin, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::sync::mpsc::{Receiver, channel};
@@ -50,13 +50,8 @@ impl NodeLink for ChildLink {
 }
 
 fn spawn(launch: &Launch, node: &str) -> anyhow::Result<ChildLink> {
-    let mut cmd = Command::new(&launch.exe);
-    cmd.arg("node")
-        .arg(&launch.file)
-        .arg("--node")
-        .arg(node)
-        .arg("--lockstep")
-        .args(&launch.args)
+    let mut cmd = launch.command(node);
+    cmd.arg("--lockstep")
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .process_group(0);

@@ -58,6 +58,10 @@ enum Command {
         /// Run every node in this one process (the default starts one process per node).
         #[arg(long)]
         one_process: bool,
+        /// Record topics to this MCAP file (the topology's `record:` section says which; all by
+        /// default). With several nodes, each writes FILE with its node's name before `.mcap`.
+        #[arg(long)]
+        record: Option<PathBuf>,
     },
     /// Run one node of a topology in this process (`runtime up` starts these itself).
     Node {
@@ -79,6 +83,9 @@ enum Command {
         /// topology starts its nodes this way).
         #[arg(long)]
         lockstep: bool,
+        /// Record this node's topics to this MCAP file.
+        #[arg(long)]
+        record: Option<PathBuf>,
     },
     /// List the actor kinds, with their ports and parameters.
     Kinds {
@@ -169,18 +176,27 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             seed,
             name,
             one_process,
+            record,
         } => {
             let Some(mut t) = load(&file)? else {
                 return Ok(ExitCode::FAILURE);
             };
             override_identity(&mut t, seed, name.as_deref())?;
             let interrupt = install_ctrlc()?;
+            let record = record.or_else(|| t.record.as_ref().and_then(|r| r.path.clone()));
             if t.nodes.len() > 1 && !one_process {
                 let sim = sim || t.clock == ClockMode::Sim;
-                return up_nodes(&t, &file, duration, sim, seed, name.as_deref(), &interrupt);
+                let ids = Identity {
+                    seed,
+                    name: name.as_deref(),
+                    record: record.as_deref(),
+                };
+                return up_nodes(&t, &file, duration, sim, &ids, &interrupt);
             }
-            let report = up(&t, duration, sim, interrupt)?;
-            println!("{report}");
+            let recorder = start_recording(&t, record.as_deref())?;
+            let report = up(&t, duration, sim, interrupt, recorder.clone());
+            finish_recording(recorder, record.as_deref())?;
+            println!("{}", report?);
         }
         Command::Node {
             file,
@@ -189,13 +205,17 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             seed,
             name,
             lockstep,
+            record,
         } => {
             let Some(mut t) = load(&file)? else {
                 return Ok(ExitCode::FAILURE);
             };
             override_identity(&mut t, seed, name.as_deref())?;
             let interrupt = install_ctrlc()?;
-            return run_node(&t, &node, duration, lockstep, interrupt);
+            let recorder = start_recording(&t, record.as_deref())?;
+            let code = run_node(&t, &node, duration, lockstep, interrupt, recorder.clone());
+            finish_recording(recorder, record.as_deref())?;
+            return code;
         }
         Command::Kinds { name } => {
             let registry = actors::registry();
@@ -263,22 +283,63 @@ fn override_identity(
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
+/// What `up` passes on to every node process.
+struct Identity<'a> {
+    seed: Option<u64>,
+    name: Option<&'a str>,
+    record: Option<&'a Path>,
+}
+
+/// Starts a recorder if `path` is given, for the topics the topology's `record:` names.
+fn start_recording(
+    t: &Topology,
+    path: Option<&Path>,
+) -> anyhow::Result<Option<Arc<runtime_core::record::Recorder>>> {
+    let Some(path) = path else { return Ok(None) };
+    let topics = t
+        .record
+        .as_ref()
+        .and_then(|r| r.topics.clone())
+        .map(|t| t.into_iter().collect());
+    let codecs = runtime_core::record::codecs(&actors::registry());
+    let recorder = runtime_core::record::Recorder::create(path, codecs, topics)?;
+    tracing::info!("recording to {}", path.display());
+    Ok(Some(recorder))
+}
+
+fn finish_recording(
+    recorder: Option<Arc<runtime_core::record::Recorder>>,
+    path: Option<&Path>,
+) -> anyhow::Result<()> {
+    if let (Some(r), Some(path)) = (recorder, path) {
+        let n = r.finish()?;
+        eprintln!("recorded {n} messages to {}", path.display());
+    }
+    Ok(())
+}
+
+/// `RUN.mcap` → `RUN.NODE.mcap`: one recording per node process.
+fn node_recording(path: &Path, node: &str) -> PathBuf {
+    let stem = path
+        .file_stem()
+        .map_or_else(|| "run".into(), |s| s.to_string_lossy().into_owned());
+    path.with_file_name(format!("{stem}.{node}.mcap"))
+}
+
 fn up_nodes(
     t: &Topology,
     file: &Path,
     duration: Option<f64>,
     sim: bool,
-    seed: Option<u64>,
-    name: Option<&str>,
+    ids: &Identity<'_>,
     interrupt: &Arc<AtomicBool>,
 ) -> anyhow::Result<ExitCode> {
     let duration = duration.map(Duration::from_secs_f64).or(t.duration);
     let mut args = Vec::new();
-    if let Some(seed) = seed {
+    if let Some(seed) = ids.seed {
         args.extend(["--seed".to_owned(), seed.to_string()]);
     }
-    if let Some(name) = name {
+    if let Some(name) = ids.name {
         args.extend(["--name".to_owned(), name.to_owned()]);
     }
     let mut launch = supervisor::Launch {
@@ -286,6 +347,10 @@ fn up_nodes(
         file: file.to_owned(),
         args,
         deadline: None,
+        record: ids.record.map(|p| {
+            let p = p.to_owned();
+            Box::new(move |node: &str| node_recording(&p, node)) as _
+        }),
     };
     if sim {
         let duration = duration.unwrap_or_else(|| {
@@ -330,6 +395,7 @@ fn run_node(
     duration: Option<f64>,
     lockstep: bool,
     interrupt: Arc<AtomicBool>,
+    recorder: Option<Arc<runtime_core::record::Recorder>>,
 ) -> anyhow::Result<ExitCode> {
     if !t.nodes.iter().any(|n| n.name == node) {
         let names: Vec<&str> = t.nodes.iter().map(|n| n.name.as_str()).collect();
@@ -350,6 +416,10 @@ fn run_node(
         duration: duration.map(Duration::from_secs_f64).or(t.duration),
         interrupt,
         node: Some(node.to_owned()),
+        taps: recorder
+            .into_iter()
+            .map(|r| r as Arc<dyn runtime_core::transport::Tap>)
+            .collect(),
         on_ready: (!lockstep).then(|| -> Arc<dyn Fn() + Send + Sync> {
             Arc::new(|| {
                 let mut out = std::io::stdout().lock();
@@ -385,9 +455,14 @@ fn up(
     duration: Option<f64>,
     sim: bool,
     interrupt: Arc<AtomicBool>,
+    recorder: Option<Arc<runtime_core::record::Recorder>>,
 ) -> anyhow::Result<RunReport> {
     let mut options = RunOptions {
         interrupt,
+        taps: recorder
+            .into_iter()
+            .map(|r| r as Arc<dyn runtime_core::transport::Tap>)
+            .collect(),
         ..Default::default()
     };
     let registry = actors::registry();

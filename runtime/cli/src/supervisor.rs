@@ -47,6 +47,24 @@ pub struct Launch {
     pub args: Vec<String>,
     /// End of the run, if it has a duration.
     pub deadline: Option<Instant>,
+    /// The recording file of each node, if recording.
+    pub record: Option<Box<dyn Fn(&str) -> PathBuf>>,
+}
+
+impl Launch {
+    /// `runtime node FILE --node NODE` with the common arguments.
+    pub fn command(&self, node: &str) -> Command {
+        let mut cmd = Command::new(&self.exe);
+        cmd.arg("node")
+            .arg(&self.file)
+            .arg("--node")
+            .arg(node)
+            .args(&self.args);
+        if let Some(record) = &self.record {
+            cmd.arg("--record").arg(record(node));
+        }
+        cmd
+    }
 }
 
 enum Event {
@@ -83,12 +101,7 @@ fn spawn(
     generation: u32,
     tx: &Sender<Event>,
 ) -> anyhow::Result<Child> {
-    let mut cmd = Command::new(&launch.exe);
-    cmd.arg("node")
-        .arg(&launch.file)
-        .arg("--node")
-        .arg(node)
-        .args(&launch.args);
+    let mut cmd = launch.command(node);
     if let Some(deadline) = launch.deadline {
         let left = deadline.saturating_duration_since(Instant::now());
         cmd.arg("--duration")

@@ -260,3 +260,43 @@ fn node_and_name_mistakes_get_clear_errors() {
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
     }
 }
+
+#[test]
+fn a_recording_killed_mid_run_is_readable_up_to_its_last_chunk() {
+    let dir = std::env::temp_dir().join(format!("killed-recording-{}", std::process::id()));
+    let path = dir.join("run.mcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_runtime"))
+        .args([
+            "up",
+            "topology/mass_spring.yaml",
+            "--duration",
+            "60",
+            "--record",
+        ])
+        .arg(&path)
+        .current_dir(root())
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start a recording run");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while std::fs::metadata(&path).map_or(0, |m| m.len()) < 4 * runtime_core::record::CHUNK_BYTES {
+        assert!(Instant::now() < deadline, "the recording never grew");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    child.kill().expect("SIGKILL");
+    let _ = child.wait();
+    let (messages, complete) = runtime_core::record::read(&path).expect("readable");
+    assert!(!complete, "a killed run has no summary");
+    assert!(messages.len() > 1000, "only {} messages", messages.len());
+    // Complete chunks only: every message decoded, times never go backwards per topic.
+    let mut last: std::collections::HashMap<&str, u64> = Default::default();
+    for m in &messages {
+        assert!(m.json.is_object(), "{m:?}");
+        let t = last.entry(&m.topic).or_insert(0);
+        assert!(m.log_time >= *t, "time went backwards on {}", m.topic);
+        *t = m.log_time;
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -5,9 +5,11 @@
 //! - [`actor`]: the [`Actor`] trait, its [`Context`] (time, seeded randomness, run requests).
 //! - [`port`]: typed [`Input`]s and [`Output`]s and the port declarations of a kind.
 //! - [`registry`]: the actor kinds a topology may name.
-//! - [`transport`]: the transport contract, the in-process transport, the conformance suite.
+//! - [`transport`]: the transport contract, the in-process and iceoryx2 transports, the fabric
+//!   that routes topics between them, the conformance suite.
 //! - [`topology`]: topology files — YAML with positions, validation in layers.
-//! - [`exec`]: the deterministic and the wall-clock executors.
+//! - [`exec`]: the deterministic, wall-clock and lockstep executors; which actors a process runs.
+//! - [`record`]: recordings of topics to MCAP.
 //! - [`clock`], [`trace`]: time as actors see it; the trace digest of deterministic runs.
 //! - [`metrics`]: wall-clock measurements for reports, kept out of messages.
 //! - [`graph`]: a topology as Graphviz DOT or Mermaid.
@@ -22,6 +24,7 @@ pub mod graph;
 pub mod message;
 pub mod metrics;
 pub mod port;
+pub mod record;
 pub mod registry;
 pub mod topology;
 pub mod trace;

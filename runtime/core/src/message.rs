@@ -96,6 +96,43 @@ pub trait Message:
     }
 }
 
+/// A message of type `M` as JSON, read from its bytes (`None` if the length is wrong).
+pub fn to_json<M: Message>(bytes: &[u8]) -> Option<serde_json::Value> {
+    M::from_bytes(bytes).and_then(|m| serde_json::to_value(m).ok())
+}
+
+/// The JSON Schema of message type `M`.
+pub fn json_schema<M: Message>() -> serde_json::Value {
+    serde_json::to_value(schemars::schema_for!(M)).unwrap_or_default()
+}
+
+/// A blob as JSON, from the bytes a [`Tap`](crate::transport::Tap) sees (format, a zero byte,
+/// data): its format, length and BLAKE3 digest; the data itself is not inlined.
+pub fn blob_to_json(bytes: &[u8]) -> Option<serde_json::Value> {
+    let zero = bytes.iter().position(|&b| b == 0)?;
+    let (format, data) = (&bytes[..zero], &bytes[zero + 1..]);
+    Some(serde_json::json!({
+        "format": String::from_utf8_lossy(format),
+        "len": data.len(),
+        "blake3": blake3::hash(data).to_hex().to_string(),
+    }))
+}
+
+/// The JSON Schema of [`blob_to_json`]'s output.
+pub fn blob_json_schema() -> serde_json::Value {
+    serde_json::json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "Blob",
+        "type": "object",
+        "properties": {
+            "format": { "type": "string" },
+            "len": { "type": "integer", "minimum": 0 },
+            "blake3": { "type": "string" }
+        },
+        "required": ["format", "len", "blake3"]
+    })
+}
+
 /// One field of a message's layout.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Field {

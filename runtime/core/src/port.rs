@@ -10,7 +10,10 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex, PoisonError};
 
 use crate::clock::Clock;
-use crate::message::{BLOB_TYPE_NAME, Blob, Field, Header, Message, source_id};
+use crate::message::{
+    BLOB_TYPE_NAME, Blob, Field, Header, Message, blob_json_schema, blob_to_json, json_schema,
+    source_id, to_json,
+};
 use crate::transport::fabric::Fabric;
 use crate::transport::inproc::InProcess;
 use crate::transport::{InputMode, Receiver, Sender, TopicKey, Transport, TransportError, Wake};
@@ -25,7 +28,7 @@ pub enum Direction {
 }
 
 /// A port as a kind declares it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug)]
 pub struct PortSpec {
     /// Name used in connections (`actor.port`).
     pub name: &'static str,
@@ -43,6 +46,10 @@ pub struct PortSpec {
     pub fields: &'static [Field],
     /// The message size in bytes (zero for blobs).
     pub size: usize,
+    /// The message's bytes as JSON (recordings).
+    pub to_json: fn(&[u8]) -> Option<serde_json::Value>,
+    /// The JSON Schema of what `to_json` returns.
+    pub json_schema: fn() -> serde_json::Value,
 }
 
 impl PortSpec {
@@ -57,6 +64,8 @@ impl PortSpec {
             doc,
             fields: M::FIELDS,
             size: size_of::<M>(),
+            to_json: to_json::<M>,
+            json_schema: json_schema::<M>,
         }
     }
     /// A required queue input of `M` with `depth` slots.
@@ -70,6 +79,8 @@ impl PortSpec {
             doc,
             fields: M::FIELDS,
             size: size_of::<M>(),
+            to_json: to_json::<M>,
+            json_schema: json_schema::<M>,
         }
     }
     /// An output of `M`.
@@ -83,6 +94,8 @@ impl PortSpec {
             doc,
             fields: M::FIELDS,
             size: size_of::<M>(),
+            to_json: to_json::<M>,
+            json_schema: json_schema::<M>,
         }
     }
     /// A required blob input.
@@ -96,6 +109,8 @@ impl PortSpec {
             doc,
             fields: &[],
             size: 0,
+            to_json: blob_to_json,
+            json_schema: blob_json_schema,
         }
     }
     /// A blob output.
@@ -109,6 +124,8 @@ impl PortSpec {
             doc,
             fields: &[],
             size: 0,
+            to_json: blob_to_json,
+            json_schema: blob_json_schema,
         }
     }
     /// The same input, but the topology may leave it unconnected.

@@ -48,8 +48,19 @@ pub struct Topology {
     pub actors: Vec<ActorSpec>,
     /// The connections.
     pub links: Vec<Link>,
+    /// What to record (`record:`), if anything.
+    pub record: Option<RecordSpec>,
     /// The file it came from.
     pub file: PathBuf,
+}
+
+/// The `record:` section of a topology.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordSpec {
+    /// Where to write, unless `--record` says otherwise.
+    pub path: Option<PathBuf>,
+    /// Topics (`actor.port`); `None` records every topic.
+    pub topics: Option<Vec<String>>,
 }
 
 /// A machine of a topology.

@@ -28,6 +28,20 @@ pub(crate) struct Doc {
     pub actors: Spanned<Named<ActorDecl>>,
     #[serde(default)]
     pub connections: Vec<Spanned<String>>,
+    #[serde(default)]
+    pub record: Option<RecordDecl>,
+}
+
+/// What to record, and where.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RecordDecl {
+    /// The MCAP file (relative to the working directory); `--record` overrides it.
+    #[serde(default)]
+    pub path: Option<Spanned<String>>,
+    /// Topics as `actor.port`; all when absent.
+    #[serde(default)]
+    pub topics: Option<Vec<Spanned<String>>>,
 }
 
 /// Which clock a topology runs on by default.

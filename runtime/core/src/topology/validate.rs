@@ -1,13 +1,15 @@
 //! Layers 3 to 5 of topology checking (see [`super`]): names and wiring, placement, parameters.
 
 use std::collections::{BTreeMap, HashMap, HashSet};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use super::de::{Spanned, from_node};
 use super::schema::{ActorDecl, Doc, ExecClass};
 use super::yaml::{self, Node, Pos, Value};
-use super::{ActorSpec, Carrier, Diagnostic, HostSpec, Link, NodeSpec, Topology, Trigger};
+use super::{
+    ActorSpec, Carrier, Diagnostic, HostSpec, Link, NodeSpec, RecordSpec, Topology, Trigger,
+};
 use crate::port::Direction;
 use crate::registry::{ParamsError, Registry, nearest};
 
@@ -150,11 +152,41 @@ pub(crate) fn check(
     }
     d.layer_done()?;
 
+    let record = doc.record.as_ref().map(|r| RecordSpec {
+        path: r.path.as_ref().map(|p| PathBuf::from(&p.value)),
+        topics: r
+            .topics
+            .as_ref()
+            .map(|t| t.iter().map(|s| s.value.clone()).collect()),
+    });
+    if let Some(topics) = doc.record.as_ref().and_then(|r| r.topics.as_ref()) {
+        for t in topics {
+            let output = t.value.split_once('.').and_then(|(actor, port)| {
+                let kind = actors.iter().find(|a| a.name == actor)?.kind.clone();
+                registry
+                    .get(&kind)?
+                    .ports
+                    .iter()
+                    .find(|p| p.name == port && p.direction == Direction::Out)
+            });
+            if output.is_none() {
+                d.push(
+                    t.pos,
+                    format!(
+                        "`record` topic `{}` is not an output of an actor (expected `actor.port`)",
+                        t.value
+                    ),
+                );
+            }
+        }
+    }
+    d.layer_done()?;
     let duration = doc
         .duration_s
         .as_ref()
         .map(|s| Duration::from_secs_f64(s.value));
     Ok(Topology {
+        record,
         name: doc.name.value.clone(),
         seed: doc.seed.map_or(0, |s| s.value),
         clock: doc.clock.map_or_else(Default::default, |c| c.value),
