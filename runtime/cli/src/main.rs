@@ -427,7 +427,6 @@ fn run_node(
                 let _ = out.flush();
             })
         }),
-        ..Default::default()
     };
     if lockstep {
         let stdin = std::io::stdin().lock();

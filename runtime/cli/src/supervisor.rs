@@ -37,6 +37,9 @@ pub const MAX_BACKOFF: Duration = Duration::from_secs(5);
 /// Restarts allowed per node and run.
 pub const RESTART_BUDGET: u32 = 5;
 
+/// The file a node writes (its recording), from the node's name.
+pub type NodeFile = Box<dyn Fn(&str) -> PathBuf>;
+
 /// What every node process is started with.
 pub struct Launch {
     /// The `runtime` executable.
@@ -48,7 +51,7 @@ pub struct Launch {
     /// End of the run, if it has a duration.
     pub deadline: Option<Instant>,
     /// The recording file of each node, if recording.
-    pub record: Option<Box<dyn Fn(&str) -> PathBuf>>,
+    pub record: Option<NodeFile>,
 }
 
 impl Launch {
