@@ -18,6 +18,12 @@ nodes:
   planner: { actors: [planner] }
   trainer: { actors: [trainer] }
 
+# What the study's report is drawn from (`runtime report`); written on every run of this file,
+# and the report is written next to it.
+record:
+  path: target/runs/h2arm/run.mcap
+  topics: [study.setup, study.episode, camera.observation]
+
 actors:
   arm:     { kind: h2arm.plant, rate_hz: 100, offset_ms: 5 }
   camera:  { kind: h2arm.camera, rate_hz: 2.5 }

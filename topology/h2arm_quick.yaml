@@ -13,6 +13,11 @@ nodes:
   planner: { actors: [planner] }
   trainer: { actors: [trainer] }
 
+# What the study's report is drawn from: `runtime up ... --record RUN.mcap` records these, then
+# writes the report next to the recording.
+record:
+  topics: [study.setup, study.episode, camera.observation]
+
 actors:
   arm:     { kind: h2arm.plant, rate_hz: 100, offset_ms: 5 }
   camera:  { kind: h2arm.camera, rate_hz: 2.5 }

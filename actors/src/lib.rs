@@ -12,6 +12,11 @@ pub mod h2arm;
 
 use runtime_core::Registry;
 
+/// The report of a recorded run of whichever system the recording holds, if any.
+pub fn report(messages: &[runtime_core::record::Recorded]) -> Option<runtime_core::report::Report> {
+    h2arm::figures::report(messages)
+}
+
 /// Every actor kind of this crate.
 pub fn registry() -> Registry {
     let mut r = Registry::new();

@@ -13,6 +13,7 @@ pub mod bc;
 pub mod bsp;
 pub mod camera;
 pub mod ekf;
+pub mod figures;
 pub mod gru;
 pub mod kinematics;
 pub mod llc;

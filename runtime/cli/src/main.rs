@@ -6,6 +6,7 @@
 mod kinds;
 mod lockstep;
 mod messages;
+mod plot;
 mod summary;
 mod supervisor;
 
@@ -94,6 +95,15 @@ enum Command {
     },
     /// Print the byte layout of every message type (for clients in other languages).
     Messages,
+    /// Draw a recorded run's figures (PNG and SVG) and write its summary table (Markdown, CSV).
+    Report {
+        /// The recording(s): one file, or one per node of a run split over processes.
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// The folder to write into.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Draw a topology as a graph.
     Graph {
         /// The topology file.
@@ -193,10 +203,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 };
                 return up_nodes(&t, &file, duration, sim, &ids, &interrupt);
             }
-            let recorder = start_recording(&t, record.as_deref())?;
+            let simulated = sim || t.clock == ClockMode::Sim;
+            let recorder = start_recording(&t, record.as_deref(), simulated)?;
             let report = up(&t, duration, sim, interrupt, recorder.clone());
             finish_recording(recorder, record.as_deref())?;
             println!("{}", report?);
+            if let Some(path) = &record {
+                report_after_run(std::slice::from_ref(path));
+            }
         }
         Command::Node {
             file,
@@ -212,7 +226,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             };
             override_identity(&mut t, seed, name.as_deref())?;
             let interrupt = install_ctrlc()?;
-            let recorder = start_recording(&t, record.as_deref())?;
+            let recorder = start_recording(&t, record.as_deref(), lockstep)?;
             let code = run_node(&t, &node, duration, lockstep, interrupt, recorder.clone());
             finish_recording(recorder, record.as_deref())?;
             return code;
@@ -231,6 +245,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             print!("{}", kinds::render(&registry, name.as_deref()));
         }
         Command::Messages => print!("{}", messages::render(&actors::registry())),
+        Command::Report { files, out } => return report(&files, &out),
         Command::Graph { file, format } => {
             let Some(t) = load(&file)? else {
                 return Ok(ExitCode::FAILURE);
@@ -241,6 +256,69 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
         }
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Writes the report of a recorded run next to the recording (`DIR/report/`), if this build
+/// knows the system; says where.
+fn report_after_run(files: &[PathBuf]) {
+    let Some(dir) = files.first().and_then(|f| f.parent()) else {
+        return;
+    };
+    let out = dir.join("report");
+    let recognised = files
+        .iter()
+        .filter_map(|f| runtime_core::record::read(f).ok())
+        .flat_map(|(m, _)| m)
+        .collect::<Vec<_>>();
+    let mut messages = recognised;
+    messages.sort_by_key(|m| m.log_time);
+    let Some(report) = actors::report(&messages) else {
+        return;
+    };
+    match plot::write(&report, &out) {
+        Ok(files) => eprintln!(
+            "report of the run: {} ({} files)",
+            out.join("summary.md").display(),
+            files.len()
+        ),
+        Err(e) => tracing::warn!("writing the report failed: {e:#}"),
+    }
+}
+
+fn report(files: &[PathBuf], out: &Path) -> anyhow::Result<ExitCode> {
+    let mut messages = Vec::new();
+    for f in files {
+        let (mut m, complete) = runtime_core::record::read(f)?;
+        if !complete {
+            tracing::warn!(
+                "{} ends early (a killed run?): reporting its {} complete messages",
+                f.display(),
+                m.len()
+            );
+        }
+        messages.append(&mut m);
+    }
+    messages.sort_by_key(|m| m.log_time);
+    let Some(report) = actors::report(&messages) else {
+        anyhow::bail!(
+            "no system this build knows how to report on is in {} ({} messages)",
+            files
+                .iter()
+                .map(|f| f.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
+            messages.len()
+        );
+    };
+    let written = plot::write(&report, out)?;
+    println!("{}", report.table.markdown());
+    println!(
+        "report: {} files in {} (summary: {})",
+        written.len(),
+        out.display(),
+        out.join("summary.md").display()
+    );
     Ok(ExitCode::SUCCESS)
 }
 
@@ -294,6 +372,7 @@ struct Identity<'a> {
 fn start_recording(
     t: &Topology,
     path: Option<&Path>,
+    sim: bool,
 ) -> anyhow::Result<Option<Arc<runtime_core::record::Recorder>>> {
     let Some(path) = path else { return Ok(None) };
     let topics = t
@@ -303,6 +382,9 @@ fn start_recording(
         .map(|t| t.into_iter().collect());
     let codecs = runtime_core::record::codecs(&actors::registry());
     let recorder = runtime_core::record::Recorder::create(path, codecs, topics)?;
+    if sim {
+        recorder.wait_when_full();
+    }
     tracing::info!("recording to {}", path.display());
     Ok(Some(recorder))
 }
@@ -373,6 +455,14 @@ fn up_nodes(
         );
         println!("messages published: {}", outcome.messages);
         println!("trace digest: {}", outcome.digest);
+        if let Some(path) = ids.record {
+            let files: Vec<PathBuf> = t
+                .nodes
+                .iter()
+                .map(|n| node_recording(path, &n.name))
+                .collect();
+            report_after_run(&files);
+        }
         return Ok(ExitCode::SUCCESS);
     }
     launch.deadline = duration.map(|d| std::time::Instant::now() + d);
@@ -382,6 +472,14 @@ fn up_nodes(
         t.nodes.len()
     );
     let outcome = supervisor::run(t, &launch, interrupt)?;
+    if let Some(path) = ids.record {
+        let files: Vec<PathBuf> = t
+            .nodes
+            .iter()
+            .map(|n| node_recording(path, &n.name))
+            .collect();
+        report_after_run(&files);
+    }
     Ok(if outcome.success {
         ExitCode::SUCCESS
     } else {

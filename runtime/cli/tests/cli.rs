@@ -300,3 +300,51 @@ fn a_recording_killed_mid_run_is_readable_up_to_its_last_chunk() {
     }
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn a_recorded_h2arm_run_gets_its_report() {
+    let dir = std::env::temp_dir().join(format!("h2arm-report-{}", std::process::id()));
+    let recording = dir.join("run.mcap");
+    let out = runtime(&[
+        "up",
+        "topology/h2arm_quick.yaml",
+        "--one-process",
+        "--record",
+        recording.to_str().expect("utf-8 path"),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains("report of the run:"), "{stderr}");
+    let report = dir.join("report");
+    for name in ["error_components", "steps_to_level", "trajectory_xy"] {
+        for ext in ["png", "svg"] {
+            let f = report.join(format!("{name}.{ext}"));
+            let len = std::fs::metadata(&f).map_or(0, |m| m.len());
+            assert!(len > 1000, "{} missing or empty", f.display());
+        }
+    }
+    let summary = std::fs::read_to_string(report.join("summary.md")).expect("summary.md");
+    let csv = std::fs::read_to_string(report.join("summary.csv")).expect("summary.csv");
+    // The table agrees with the study's own: every test set of the quick study, its episodes.
+    let evaluated: Vec<&str> = csv.lines().filter(|l| l.starts_with("evaluate,")).collect();
+    assert_eq!(evaluated.len(), 4, "{csv}");
+    for row in &evaluated {
+        let cells: Vec<&str> = row.split(',').collect();
+        assert_eq!(cells[3], "8", "8 test episodes per set: {row}");
+    }
+    assert!(summary.contains("| evaluate | model 1 | 0 | 8 |"), "{summary}");
+    // And `runtime report` on the file writes the same table.
+    let again = dir.join("again");
+    let out = runtime(&[
+        "report",
+        recording.to_str().expect("utf-8"),
+        "--out",
+        again.to_str().expect("utf-8"),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(
+        std::fs::read_to_string(again.join("summary.csv")).expect("csv"),
+        csv
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -9,7 +9,7 @@
 //!   that routes topics between them, the conformance suite.
 //! - [`topology`]: topology files — YAML with positions, validation in layers.
 //! - [`exec`]: the deterministic, wall-clock and lockstep executors; which actors a process runs.
-//! - [`record`]: recordings of topics to MCAP.
+//! - [`record`], [`report`]: recordings of topics to MCAP; reports (figures as data, tables).
 //! - [`clock`], [`trace`]: time as actors see it; the trace digest of deterministic runs.
 //! - [`metrics`]: wall-clock measurements for reports, kept out of messages.
 //! - [`graph`]: a topology as Graphviz DOT or Mermaid.
@@ -26,6 +26,7 @@ pub mod metrics;
 pub mod port;
 pub mod record;
 pub mod registry;
+pub mod report;
 pub mod topology;
 pub mod trace;
 pub mod transport;

@@ -1,8 +1,9 @@
 //! Recording: publications written to an MCAP file that Foxglove and the MCAP tools open.
 //!
 //! The [`Recorder`] is a [`Tap`]: the publishing thread only copies the message's bytes into a
-//! bounded lock-free queue (never waiting; when the queue is full the message is counted as
-//! lost, not the publisher slowed); a writer thread turns them into JSON with each type's JSON
+//! bounded lock-free queue (on the wall clock it never waits: when the queue is full the message
+//! is counted as lost, not the publisher slowed; a deterministic run waits instead, see
+//! [`Recorder::wait_when_full`]); a writer thread turns them into JSON with each type's JSON
 //! Schema and writes MCAP chunks. Every completed chunk is flushed to the file at once, so a run
 //! killed mid-way leaves a file readable up to its last chunk ([`read`] reads such files).
 //!
@@ -86,6 +87,7 @@ pub enum RecordError {
 /// Writes selected topics to an MCAP file; see the module docs.
 pub struct Recorder {
     queue: Arc<ArrayQueue<Entry>>,
+    wait_when_full: AtomicBool,
     topics: Option<HashSet<String>>,
     lost: AtomicU64,
     done: Arc<AtomicBool>,
@@ -127,6 +129,7 @@ impl Recorder {
             .map_err(io)?;
         Ok(Arc::new(Self {
             queue,
+            wait_when_full: AtomicBool::new(false),
             topics,
             lost: AtomicU64::new(0),
             done,
@@ -157,6 +160,12 @@ impl Recorder {
         Ok(written)
     }
 
+    /// Makes publishers wait for room instead of losing messages: for deterministic runs, which
+    /// have no deadline to keep and must record everything. Never on the wall clock.
+    pub fn wait_when_full(&self) {
+        self.wait_when_full.store(true, Ordering::Relaxed);
+    }
+
     /// Messages not recorded because the queue was full.
     pub fn lost(&self) -> u64 {
         self.lost.load(Ordering::Relaxed)
@@ -174,8 +183,19 @@ impl Tap for Recorder {
             type_name,
             bytes: bytes.to_vec(),
         };
-        if self.queue.push(entry).is_err() {
-            self.lost.fetch_add(1, Ordering::Relaxed);
+        let mut entry = entry;
+        loop {
+            match self.queue.push(entry) {
+                Ok(()) => return,
+                Err(back) if self.wait_when_full.load(Ordering::Relaxed) => {
+                    entry = back;
+                    std::thread::sleep(Duration::from_micros(200));
+                }
+                Err(_) => {
+                    self.lost.fetch_add(1, Ordering::Relaxed);
+                    return;
+                }
+            }
         }
     }
 }
