@@ -4,6 +4,7 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Duration;
 
+use runtime_core::exec::replay::Replay;
 use runtime_core::exec::{RunOptions, sim};
 use runtime_core::record::{self, Recorder};
 use runtime_core::transport::Tap;
@@ -87,5 +88,57 @@ fn a_recorded_run_reads_back_with_its_channels_schemas_and_counts() {
     let (read, complete) = record::read(&path).expect("read back");
     assert!(complete);
     assert_eq!(read.len() as u64, written);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn replaying_a_recording_repeats_the_live_runs_digest() {
+    let t = load("topology/mass_spring.yaml");
+    let registry = actors::registry();
+    let dir = std::env::temp_dir().join(format!("replay-test-{}", std::process::id()));
+    let path = dir.join("live.mcap");
+    let recorder = Recorder::create(&path, record::codecs(&registry), None).expect("recorder");
+    recorder.wait_when_full();
+    let options = RunOptions {
+        taps: vec![recorder.clone() as Arc<dyn Tap>],
+        ..RunOptions::for_duration(Duration::from_secs(3))
+    };
+    let live = sim::run(&t, &registry, &options).expect("live run");
+    recorder.finish().expect("finish");
+    let (messages, complete) = record::read(&path).expect("read");
+    assert!(complete);
+
+    // The plant and the setpoint generator come from the recording; sensor, PID and monitor
+    // run for real on what they replay.
+    let names = ["plant".to_owned(), "setpoint".to_owned()];
+    let replay = Replay::new(&t, &messages, Some(&names), &registry).expect("replay");
+    assert_eq!(replay.actors(), ["plant", "setpoint"]);
+    let options = RunOptions {
+        replay: Some(Arc::new(replay)),
+        ..RunOptions::for_duration(Duration::from_secs(3))
+    };
+    let replayed = sim::run(&t, &registry, &options).expect("replayed run");
+    assert_eq!(replayed.digest, live.digest);
+    assert_eq!(replayed.messages, live.messages);
+
+    // Change one recorded value: the digest must notice.
+    let mut tampered = messages.clone();
+    let m = tampered
+        .iter_mut()
+        .find(|m| m.topic == "/plant/position")
+        .expect("a plant message");
+    m.json["value"] = serde_json::json!(123.0);
+    let replay = Replay::new(&t, &tampered, Some(&names), &registry).expect("replay");
+    let options = RunOptions {
+        replay: Some(Arc::new(replay)),
+        ..RunOptions::for_duration(Duration::from_secs(3))
+    };
+    let changed = sim::run(&t, &registry, &options).expect("tampered run");
+    assert_ne!(changed.digest, live.digest);
+
+    // Event-driven actors cannot be replaced.
+    let err = Replay::new(&t, &messages, Some(&["sensor".to_owned()]), &registry)
+        .expect_err("sensor is event-driven");
+    assert!(err.contains("only periodic"), "{err}");
     let _ = std::fs::remove_dir_all(dir);
 }

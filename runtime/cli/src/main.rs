@@ -95,6 +95,20 @@ enum Command {
     },
     /// Print the byte layout of every message type (for clients in other languages).
     Messages,
+    /// Run a topology deterministically with some actors replaced by a recording of them.
+    Replay {
+        /// The recording (from `up --record`).
+        recording: PathBuf,
+        /// The topology to feed.
+        file: PathBuf,
+        /// The actors to replace (comma-separated); default: every periodic actor whose
+        /// outputs are all in the recording.
+        #[arg(long, value_delimiter = ',')]
+        actors: Option<Vec<String>>,
+        /// Simulated seconds to run; default: the recording's length.
+        #[arg(long, value_parser = positive_seconds, allow_negative_numbers = true)]
+        duration: Option<f64>,
+    },
     /// Draw a recorded run's figures (PNG and SVG) and write its summary table (Markdown, CSV).
     Report {
         /// The recording(s): one file, or one per node of a run split over processes.
@@ -246,6 +260,49 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Messages => print!("{}", messages::render(&actors::registry())),
         Command::Report { files, out } => return report(&files, &out),
+        Command::Replay {
+            recording,
+            file,
+            actors,
+            duration,
+        } => {
+            let Some(t) = load(&file)? else {
+                return Ok(ExitCode::FAILURE);
+            };
+            let (messages, complete) = runtime_core::record::read(&recording)?;
+            if !complete {
+                tracing::warn!(
+                    "{} ends early: replaying its {} complete messages",
+                    recording.display(),
+                    messages.len()
+                );
+            }
+            let registry = actors::registry();
+            let replay = runtime_core::exec::replay::Replay::new(
+                &t,
+                &messages,
+                actors.as_deref(),
+                &registry,
+            )
+            .map_err(|e| anyhow::anyhow!("{}: {e}", recording.display()))?;
+            let end = messages.iter().map(|m| m.log_time).max().unwrap_or(0);
+            let duration = duration
+                .map(Duration::from_secs_f64)
+                .unwrap_or(Duration::from_nanos(end));
+            tracing::info!(
+                "replaying {} in place of {} for {:.3} s of simulated time",
+                recording.display(),
+                replay.actors().join(", "),
+                duration.as_secs_f64()
+            );
+            let options = RunOptions {
+                duration: Some(duration),
+                interrupt: install_ctrlc()?,
+                replay: Some(Arc::new(replay)),
+                ..Default::default()
+            };
+            println!("{}", exec::sim::run(&t, &registry, &options)?);
+        }
         Command::Graph { file, format } => {
             let Some(t) = load(&file)? else {
                 return Ok(ExitCode::FAILURE);
@@ -525,6 +582,7 @@ fn run_node(
                 let _ = out.flush();
             })
         }),
+        replay: None,
     };
     if lockstep {
         let stdin = std::io::stdin().lock();

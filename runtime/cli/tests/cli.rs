@@ -332,7 +332,10 @@ fn a_recorded_h2arm_run_gets_its_report() {
         let cells: Vec<&str> = row.split(',').collect();
         assert_eq!(cells[3], "8", "8 test episodes per set: {row}");
     }
-    assert!(summary.contains("| evaluate | model 1 | 0 | 8 |"), "{summary}");
+    assert!(
+        summary.contains("| evaluate | model 1 | 0 | 8 |"),
+        "{summary}"
+    );
     // And `runtime report` on the file writes the same table.
     let again = dir.join("again");
     let out = runtime(&[

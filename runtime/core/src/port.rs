@@ -50,6 +50,34 @@ pub struct PortSpec {
     pub to_json: fn(&[u8]) -> Option<serde_json::Value>,
     /// The JSON Schema of what `to_json` returns.
     pub json_schema: fn() -> serde_json::Value,
+    /// Takes this output from `ports` as one that publishes JSON values (replay).
+    pub json_output: fn(&mut Ports, &str) -> Result<Box<dyn JsonOutput>, BuildError>,
+}
+
+/// An output that publishes messages given as JSON (replaying a recording).
+pub trait JsonOutput: Send {
+    /// Publishes the message `value` describes (its header is stamped anew, as always).
+    fn publish_json(&mut self, value: &serde_json::Value) -> Result<(), String>;
+}
+
+impl<M: Message> JsonOutput for Output<M> {
+    fn publish_json(&mut self, value: &serde_json::Value) -> Result<(), String> {
+        let msg: M = serde_json::from_value(value.clone()).map_err(|e| e.to_string())?;
+        self.publish(msg).map_err(|e| e.to_string())
+    }
+}
+
+fn json_output<M: Message>(
+    ports: &mut Ports,
+    name: &str,
+) -> Result<Box<dyn JsonOutput>, BuildError> {
+    Ok(Box::new(ports.output::<M>(name)?))
+}
+
+fn blob_json_output(_: &mut Ports, name: &str) -> Result<Box<dyn JsonOutput>, BuildError> {
+    Err(BuildError::Invalid(format!(
+        "blob output `{name}` cannot be replayed: recordings keep only a blob's digest"
+    )))
 }
 
 impl PortSpec {
@@ -66,6 +94,7 @@ impl PortSpec {
             size: size_of::<M>(),
             to_json: to_json::<M>,
             json_schema: json_schema::<M>,
+            json_output: json_output::<M>,
         }
     }
     /// A required queue input of `M` with `depth` slots.
@@ -81,6 +110,7 @@ impl PortSpec {
             size: size_of::<M>(),
             to_json: to_json::<M>,
             json_schema: json_schema::<M>,
+            json_output: json_output::<M>,
         }
     }
     /// An output of `M`.
@@ -96,6 +126,7 @@ impl PortSpec {
             size: size_of::<M>(),
             to_json: to_json::<M>,
             json_schema: json_schema::<M>,
+            json_output: json_output::<M>,
         }
     }
     /// A required blob input.
@@ -111,6 +142,7 @@ impl PortSpec {
             size: 0,
             to_json: blob_to_json,
             json_schema: blob_json_schema,
+            json_output: blob_json_output,
         }
     }
     /// A blob output.
@@ -126,6 +158,7 @@ impl PortSpec {
             size: 0,
             to_json: blob_to_json,
             json_schema: blob_json_schema,
+            json_output: blob_json_output,
         }
     }
     /// The same input, but the topology may leave it unconnected.

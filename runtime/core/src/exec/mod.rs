@@ -11,6 +11,7 @@
 
 pub mod lockstep;
 pub mod placement;
+pub mod replay;
 pub mod sim;
 pub mod wall;
 
@@ -42,6 +43,8 @@ pub struct RunOptions {
     pub node: Option<String>,
     /// Called once every actor of this process is built and started.
     pub on_ready: Option<Arc<dyn Fn() + Send + Sync>>,
+    /// Actors replaced by recorded publications.
+    pub replay: Option<Arc<replay::Replay>>,
 }
 
 impl RunOptions {
@@ -266,6 +269,7 @@ pub(crate) fn build_actors(
     control: &Arc<RunControl>,
     mut wake_for: impl FnMut(usize, &ActorSpec) -> Option<Arc<dyn Wake>>,
     defer_async: bool,
+    replay: Option<&replay::Replay>,
 ) -> Result<Vec<Instance>, RunError> {
     let mut instances = Vec::with_capacity(topology.actors.len());
     for spec in topology
@@ -311,12 +315,14 @@ pub(crate) fn build_actors(
             wake,
             deferral.clone(),
         );
-        let actor = kind
-            .build(&spec.params, &mut ports)
-            .map_err(|source| RunError::Build {
-                actor: spec.name.clone(),
-                source,
-            })?;
+        let built = match replay.and_then(|r| r.build(spec, kind, &mut ports)) {
+            Some(stand_in) => stand_in,
+            None => kind.build(&spec.params, &mut ports),
+        };
+        let actor = built.map_err(|source| RunError::Build {
+            actor: spec.name.clone(),
+            source,
+        })?;
         let period = match spec.trigger {
             Trigger::Rate { period, .. } => Some(period),
             Trigger::On(_) => None,

@@ -111,6 +111,7 @@ impl SimCore {
                 })
             },
             true,
+            options.replay.as_deref(),
         )?;
         let n = actors.len();
         let mut core = Self {

@@ -104,6 +104,7 @@ pub fn run(
             wake
         },
         false,
+        options.replay.as_deref(),
     )?;
     if let Some(ready) = &options.on_ready {
         ready();
