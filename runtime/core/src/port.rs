@@ -51,8 +51,11 @@ pub struct PortSpec {
     /// The JSON Schema of what `to_json` returns.
     pub json_schema: fn() -> serde_json::Value,
     /// Takes this output from `ports` as one that publishes JSON values (replay).
-    pub json_output: fn(&mut Ports, &str) -> Result<Box<dyn JsonOutput>, BuildError>,
+    pub json_output: JsonOutputFn,
 }
+
+/// Takes an output from a kind's ports as a [`JsonOutput`].
+pub type JsonOutputFn = fn(&mut Ports, &str) -> Result<Box<dyn JsonOutput>, BuildError>;
 
 /// An output that publishes messages given as JSON (replaying a recording).
 pub trait JsonOutput: Send {
