@@ -7,6 +7,7 @@
 //!
 //! [`registry`] returns every kind, as `runtime kinds` lists them.
 
+pub mod continuum;
 pub mod demo;
 pub mod h2arm;
 
@@ -17,5 +18,6 @@ pub fn registry() -> Registry {
     let mut r = Registry::new();
     demo::register(&mut r);
     h2arm::register(&mut r);
+    continuum::register(&mut r);
     r
 }
