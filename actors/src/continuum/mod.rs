@@ -8,8 +8,10 @@
 // Index loops read as the small matrix algebra they implement.
 #![allow(clippy::needless_range_loop)]
 
+pub mod demos;
 pub mod mlp;
 pub mod model;
+pub mod mppi;
 pub mod robot;
 pub mod solver;
 pub mod train;
@@ -18,3 +20,9 @@ use runtime_core::Registry;
 
 /// Registers the continuum kinds.
 pub fn register(_r: &mut Registry) {}
+
+/// A seeded random generator of the kind every function here takes (for tests and benches,
+/// which need not depend on `rand` themselves).
+pub fn seeded(seed: u64) -> rand_chacha::ChaCha8Rng {
+    rand::SeedableRng::seed_from_u64(seed)
+}

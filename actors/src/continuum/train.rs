@@ -2,7 +2,7 @@
 //! baselines from the whole demonstration recording.
 //!
 //! **ANODE** (paper §2.2): `points` samples (25) are drawn at random from the recording;
-//! `validation_points` of them (5) are held out to stop early, the rest are fitted. The loss of
+//! `validation_points` of them (3) are held out to stop early, the rest are fitted. The loss of
 //! a sample is the squared distance between the solver's end point and the recorded tip, in
 //! normalised units (eqs. 2–6); autograd differentiates through every solver step (the paper
 //! used the adjoint method to save memory — with 20 points and a few steps, direct
@@ -51,6 +51,9 @@ pub struct TrainConfig {
     /// Measurements without improvement before stopping.
     #[serde(default = "d::patience")]
     pub patience: usize,
+    /// Decoupled weight decay (0: plain Adam, as in the paper).
+    #[serde(default)]
+    pub weight_decay: f64,
     /// ANODE: samples drawn from the recording (the paper: 25).
     #[serde(default = "d::points")]
     pub points: usize,
@@ -79,7 +82,7 @@ mod d {
         25
     }
     pub fn validation_points() -> usize {
-        5
+        3
     }
 }
 
@@ -91,6 +94,7 @@ impl Default for TrainConfig {
             batch_size: d::batch(),
             validate_every: d::every(),
             patience: d::patience(),
+            weight_decay: 0.0,
             points: d::points(),
             validation_points: d::validation_points(),
         }
@@ -109,6 +113,9 @@ impl TrainConfig {
         }
         if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
             return Err("learning_rate must be > 0".into());
+        }
+        if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
+            return Err("weight_decay must be ≥ 0".into());
         }
         if self.validation_points == 0 || self.points <= self.validation_points {
             return Err("points must exceed validation_points ≥ 1".into());
@@ -254,7 +261,7 @@ pub fn train(
         net.vars(),
         candle_nn::ParamsAdamW {
             lr: config.learning_rate,
-            weight_decay: 0.0,
+            weight_decay: config.weight_decay,
             ..Default::default()
         },
     )?;

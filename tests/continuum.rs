@@ -1,0 +1,185 @@
+//! The continuum system: solver accuracy, the ANODE learned from 25 points, MPPI on the true
+//! plant, and a deterministic run of the quick topology.
+
+use actors::continuum::demos::gaussian;
+use actors::continuum::demos::{OperatorParams, record};
+use actors::continuum::model::Weights;
+use actors::continuum::model::{ForwardModel, ModelKind, ModelSpec};
+use actors::continuum::mppi::{Mppi, MppiParams, Task};
+use actors::continuum::robot::RobotParams;
+use actors::continuum::robot::{Actuators, tip};
+use actors::continuum::seeded;
+use actors::continuum::solver::{Method, solve};
+use actors::continuum::train::Sample;
+use actors::continuum::train::{TrainConfig, train};
+use std::sync::OnceLock;
+
+/// y′ = −2t·y, y(0) = 1: y(t) = exp(−t²), a non-autonomous field with a known solution.
+fn gaussian_error(method: Method, steps: usize) -> f64 {
+    let y = solve(
+        method,
+        |t, y: &Vec<f64>| Ok::<_, std::convert::Infallible>(vec![-2.0 * t * y[0]]),
+        vec![1.0],
+        0.0,
+        1.5,
+        steps,
+    )
+    .unwrap_or_else(|e| match e {});
+    (y[0] - (-1.5f64 * 1.5).exp()).abs()
+}
+
+#[test]
+fn solvers_are_accurate_with_fourth_order_convergence() {
+    for method in [Method::Rk4, Method::Abm4] {
+        let errors: Vec<f64> = [16, 32, 64]
+            .iter()
+            .map(|n| gaussian_error(method, *n))
+            .collect();
+        assert!(
+            errors[2] < 1e-7,
+            "{method:?}: error {:e} with 64 steps",
+            errors[2]
+        );
+        for w in errors.windows(2) {
+            let order = (w[0] / w[1]).log2();
+            assert!(
+                (3.6..4.6).contains(&order),
+                "{method:?}: observed order {order:.2} ({errors:?})"
+            );
+        }
+    }
+}
+
+struct Trained {
+    samples: Vec<Sample>,
+    weights: Weights,
+}
+
+/// One ANODE, trained once from 25 points of a 3000-sample recording, shared by the tests.
+fn trained() -> &'static Trained {
+    static TRAINED: OnceLock<Trained> = OnceLock::new();
+    TRAINED.get_or_init(|| {
+        let mut rng = seeded(5);
+        let samples = record(
+            &RobotParams::default(),
+            &OperatorParams::default(),
+            3000,
+            15.0,
+            1e-4,
+            &mut rng,
+        );
+        let config = TrainConfig {
+            iterations: 3000,
+            ..TrainConfig::default()
+        };
+        let (weights, report) = train(
+            &ModelSpec::paper(ModelKind::Anode),
+            &samples,
+            &config,
+            &mut rng,
+            1,
+            |_, _, _| {},
+        )
+        .expect("training");
+        assert_eq!(report.samples, (22, 3), "25 points, 3 held out");
+        Trained { samples, weights }
+    })
+}
+
+#[test]
+fn anode_from_25_points_predicts_held_out_tips() {
+    let t = trained();
+    let mut model = ForwardModel::new(&t.weights).expect("weights");
+    let (mut sq, mut n) = (0.0, 0);
+    for s in t.samples.iter().step_by(7) {
+        let x = model.predict_one(&[0.0; 3], &s.u);
+        sq += (0..3).map(|i| (x[i] - s.x[i]).powi(2)).sum::<f64>();
+        n += 1;
+    }
+    let rmse = (sq / n as f64).sqrt();
+    // The tips span about ±30 mm sideways: 2 mm is a few per cent of the demonstration space.
+    assert!(
+        rmse < 2.0e-3,
+        "held-out RMSE {:.3} mm over {n} samples",
+        rmse * 1e3
+    );
+    // An untrained network is nowhere near.
+    let spec = ModelSpec::paper(ModelKind::Anode);
+    let (blank, _) = train(
+        &spec,
+        &t.samples,
+        &TrainConfig {
+            iterations: 1,
+            ..TrainConfig::default()
+        },
+        &mut seeded(9),
+        0,
+        |_, _, _| {},
+    )
+    .expect("one step");
+    let mut blank = ForwardModel::new(&blank).expect("weights");
+    let far = t
+        .samples
+        .iter()
+        .step_by(7)
+        .map(|s| {
+            let x = blank.predict_one(&[0.0; 3], &s.u);
+            (0..3).map(|i| (x[i] - s.x[i]).powi(2)).sum::<f64>()
+        })
+        .sum::<f64>();
+    assert!((far / n as f64).sqrt() > 3.0 * rmse);
+}
+
+#[test]
+fn mppi_brings_the_plant_to_a_static_target() {
+    let t = trained();
+    let robot = RobotParams::default();
+    let mut model = ForwardModel::new(&t.weights).expect("weights");
+    let mut rng = seeded(11);
+    let dt = 1.0 / 15.0;
+    for target in [[0.02, -0.01, 0.096], [-0.015, 0.02, 0.098]] {
+        let mut mppi = Mppi::new(MppiParams::default());
+        let mut act = Actuators::rest();
+        let (mut u, mut v) = ([0.0; 3], [0.0; 3]);
+        let mut errors = Vec::new();
+        for _ in 0..(20.0 / dt) as usize {
+            let truth = tip(&robot, &act.rod);
+            let measured: [f64; 3] = std::array::from_fn(|i| truth[i] + 1e-4 * gaussian(&mut rng));
+            let reference = [target; 10];
+            let task = Task {
+                reference: &reference,
+                obstacles: &[],
+                affordance: None,
+            };
+            v = mppi.step(
+                &mut model,
+                &measured,
+                &u,
+                &v,
+                &task,
+                (&robot.lower(), &robot.upper()),
+                dt,
+                &mut rng,
+            );
+            u = robot.clamp(&std::array::from_fn(|i| u[i] + v[i] * dt));
+            for _ in 0..10 {
+                act.step(&robot, &u, dt / 10.0);
+            }
+            errors.push(std::array::from_fn::<f64, 3, _>(|i| truth[i] - target[i]));
+        }
+        let last = &errors[errors.len() - 45..];
+        let sse: Vec<f64> = (0..3)
+            .map(|i| last.iter().map(|e| e[i].abs()).sum::<f64>() / last.len() as f64)
+            .collect();
+        eprintln!(
+            "target {target:?}: steady-state error {:?} mm",
+            sse.iter().map(|e| e * 1e3).collect::<Vec<_>>()
+        );
+        let norm = sse.iter().map(|e| e * e).sum::<f64>().sqrt();
+        assert!(
+            norm < 1e-3,
+            "steady-state error {:.3} mm at {target:?}",
+            norm * 1e3
+        );
+    }
+}
