@@ -35,7 +35,7 @@ pub struct OperatorParams {
 
 mod d {
     pub fn lower() -> [f64; 3] {
-        [0.0, -0.003, -0.003]
+        [-0.003, -0.003, -0.003]
     }
     pub fn upper() -> [f64; 3] {
         [0.003, 0.003, 0.003]

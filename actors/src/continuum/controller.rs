@@ -1,0 +1,292 @@
+//! The controller actor: drives the rods with MPPI over a learned model, or open loop.
+//!
+//! It holds one [`ForwardModel`] per kind (ANODE, MLP, NARX), swapped in when the trainer
+//! publishes weights (checked first: a bad file is refused and counted, the old model stays).
+//! Each control period of an episode it computes the reference over the horizon from the
+//! episode's scenario and its time since the episode began, then
+//!
+//! - **closed loop**: MPPI from the camera's tip ([`super::mppi`]), Jacobian or full rollouts as
+//!   the episode says;
+//! - **open loop** (the ablation): no camera; the model's own prediction `x̂` stands in for the
+//!   tip, and the rods move by `Δu = J⁺ (x_ref − x̂)`, the damped pseudo-inverse of the model's
+//!   Jacobian, within the same velocity bound. For the static models `x̂ = model(u)`; for the
+//!   NARX `x̂` is its own recursion from the first observation.
+//!
+//! The rod set-point `u ← clamp(u + v·dt)` goes to the plant as a position command. Decision
+//! times are recorded as run metrics (`mppi.jacobian`, `mppi.full`, `open_loop`), never in
+//! messages, so the trace stays deterministic.
+
+use runtime_core::message::{Blob, Command, CommandMode, Vector3};
+use runtime_core::{
+    Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
+};
+use serde::Deserialize;
+
+use super::model::{ForwardModel, ModelSpec, Weights};
+use super::mppi::{Dynamics, Mppi, MppiParams, Task, damped_pinv};
+use super::msgs::{EpisodeSetup, MODEL_KINDS, ModelStatus, Phase};
+use super::paths::Scenario;
+use super::robot::{RobotParams, V3};
+use super::trainer::check_models;
+
+/// Parameters of [`Controller`].
+#[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerParams {
+    /// The models it may be given weights for.
+    pub models: Vec<ModelSpec>,
+    /// MPPI settings (`dynamics` is set per episode).
+    #[serde(default)]
+    pub mppi: MppiParams,
+    /// The robot's actuator limits.
+    #[serde(default)]
+    pub robot: RobotParams,
+    /// Damping μ of the open loop's pseudo-inverse (m/m).
+    #[serde(default = "default_damping")]
+    pub open_loop_damping: f64,
+}
+
+fn default_damping() -> f64 {
+    0.5
+}
+
+impl Params for ControllerParams {
+    fn validate(&self) -> Result<(), ParamError> {
+        check_models(&self.models)?;
+        self.mppi.validate("mppi.")?;
+        self.robot.validate("robot.")?;
+        ParamError::non_negative("open_loop_damping", self.open_loop_damping)
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Episode {
+    setup: EpisodeSetup,
+    start_ns: u64,
+    u: V3,
+    v: V3,
+    estimate: Option<V3>,
+}
+
+/// The controller; see the module docs.
+pub struct Controller {
+    p: ControllerParams,
+    observation: Input<Vector3>,
+    setup: Input<EpisodeSetup>,
+    weights: Input<Blob>,
+    command: Output<Command>,
+    status: Output<ModelStatus>,
+    reference_out: Output<Vector3>,
+    models: [Option<ForwardModel>; 3],
+    versions: [u64; 3],
+    refused: u64,
+    mppi: [Mppi; 2],
+    episode: Option<Episode>,
+    reference: Vec<V3>,
+}
+
+impl Controller {
+    fn take_weights(&mut self, blob: &Blob) -> Result<usize, String> {
+        if &*blob.format != "safetensors" {
+            return Err(format!("format `{}`, expected safetensors", blob.format));
+        }
+        let (_, meta) =
+            safetensors::SafeTensors::read_metadata(&blob.data).map_err(|e| e.to_string())?;
+        let name = meta
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get("model").cloned())
+            .ok_or("no `model` in the metadata")?;
+        let slot = MODEL_KINDS
+            .iter()
+            .position(|k| k.name() == name)
+            .ok_or_else(|| format!("unknown model `{name}`"))?;
+        let spec = self
+            .p
+            .models
+            .iter()
+            .find(|m| m.kind == MODEL_KINDS[slot])
+            .ok_or_else(|| format!("model `{name}` is not configured"))?;
+        let weights = Weights::from_safetensors(&blob.data, spec).map_err(|e| e.to_string())?;
+        let model = ForwardModel::new(&weights).map_err(|e| e.to_string())?;
+        self.versions[slot] = weights.version.max(1);
+        self.models[slot] = Some(model);
+        Ok(slot)
+    }
+
+    fn publish_status(&mut self) -> Result<(), ActorError> {
+        self.status.publish(ModelStatus {
+            versions: self.versions,
+            refused: self.refused,
+            ..Default::default()
+        })?;
+        Ok(())
+    }
+}
+
+impl Actor for Controller {
+    type Params = ControllerParams;
+    const PORTS: &'static [PortSpec] = &[
+        PortSpec::latest::<Vector3>("observation", "the camera's tip, m"),
+        PortSpec::latest::<EpisodeSetup>("setup", "what the episode asks for"),
+        PortSpec::blob_input(
+            "weights",
+            runtime_core::transport::InputMode::Queue(8),
+            "weights from the trainer",
+        ),
+        PortSpec::output::<Command>("command", "rod set-points, m"),
+        PortSpec::output::<ModelStatus>("status", "the weights in use"),
+        PortSpec::output::<Vector3>("reference", "the reference tip now, m"),
+    ];
+
+    fn build(p: ControllerParams, ports: &mut Ports) -> Result<Self, BuildError> {
+        let jac = MppiParams {
+            dynamics: Dynamics::Jacobian,
+            ..p.mppi.clone()
+        };
+        let full = MppiParams {
+            dynamics: Dynamics::Full,
+            ..p.mppi.clone()
+        };
+        Ok(Self {
+            observation: ports.input("observation")?,
+            setup: ports.input("setup")?,
+            weights: ports.blob_input("weights")?,
+            command: ports.output("command")?,
+            status: ports.output("status")?,
+            reference_out: ports.output("reference")?,
+            models: [None, None, None],
+            versions: [0; 3],
+            refused: 0,
+            reference: vec![[0.0; 3]; p.mppi.horizon],
+            mppi: [Mppi::new(jac), Mppi::new(full)],
+            episode: None,
+            p,
+        })
+    }
+
+    fn start(&mut self, _ctx: &mut Context) -> Result<(), ActorError> {
+        self.publish_status()
+    }
+
+    fn tick(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
+        let mut changed = false;
+        while let Some(blob) = self.weights.recv() {
+            match self.take_weights(&blob) {
+                Ok(slot) => {
+                    tracing::info!(
+                        "controller: {} weights v{} in use",
+                        MODEL_KINDS[slot].name(),
+                        self.versions[slot]
+                    );
+                }
+                Err(e) => {
+                    self.refused += 1;
+                    tracing::warn!("controller: refused weights: {e}");
+                }
+            }
+            changed = true;
+        }
+        if changed {
+            self.publish_status()?;
+        }
+        let Some(setup) = self.setup.latest().copied() else {
+            return Ok(());
+        };
+        if Phase::from_u64(setup.phase) != Some(Phase::Run) {
+            self.episode = None;
+            return Ok(());
+        }
+        let (Some(scenario), Some(model)) = (
+            Scenario::from_u32(setup.scenario),
+            self.models
+                .get_mut(setup.model as usize)
+                .and_then(Option::as_mut),
+        ) else {
+            return Ok(());
+        };
+        let Some(observed) = self.observation.latest().map(|o| o.xyz) else {
+            return Ok(());
+        };
+        let mut ep = match self.episode {
+            Some(ep) if ep.setup.episode == setup.episode => ep,
+            _ => {
+                for m in &mut self.mppi {
+                    m.reset();
+                }
+                Episode {
+                    setup,
+                    start_ns: setup.header.stamp_ns,
+                    u: [0.0; 3],
+                    v: [0.0; 3],
+                    estimate: None,
+                }
+            }
+        };
+        let dt = ctx.period().map_or(1.0 / 15.0, |d| d.as_secs_f64());
+        let t = ctx.now().as_nanos().saturating_sub(ep.start_ns) as f64 * 1e-9;
+        for (k, r) in self.reference.iter_mut().enumerate() {
+            *r = scenario.reference(setup.target as usize, t + (k + 1) as f64 * dt);
+        }
+        let robot = &self.p.robot;
+        let started = std::time::Instant::now();
+        let metric;
+        if setup.closed_loop == 1 {
+            let full = usize::from(setup.dynamics == 1);
+            metric = if full == 1 {
+                "mppi.full"
+            } else {
+                "mppi.jacobian"
+            };
+            let task = Task {
+                reference: &self.reference,
+                obstacles: scenario.obstacles(),
+                affordance: None,
+            };
+            let v = self.mppi[full].step(
+                model,
+                &observed,
+                &ep.u,
+                &ep.v,
+                &task,
+                (&robot.lower(), &robot.upper()),
+                dt,
+                ctx.rng(),
+            );
+            ep.v = v;
+            ep.u = robot.clamp(&std::array::from_fn(|i| ep.u[i] + v[i] * dt));
+        } else {
+            metric = "open_loop";
+            let estimate = ep.estimate.unwrap_or(observed);
+            let jac = model.jacobian(&estimate, &ep.u, self.p.mppi.jacobian_step_m);
+            let bound = self.p.mppi.velocity_bound_m_s * dt;
+            if let Some(pinv) = damped_pinv(&jac, self.p.open_loop_damping) {
+                let e: V3 = std::array::from_fn(|i| self.reference[0][i] - estimate[i]);
+                let du: V3 = std::array::from_fn(|r| {
+                    (0..3)
+                        .map(|c| pinv[r][c] * e[c])
+                        .sum::<f64>()
+                        .clamp(-bound, bound)
+                });
+                ep.v = du.map(|d| d / dt);
+                ep.u = robot.clamp(&std::array::from_fn(|i| ep.u[i] + du[i]));
+            }
+            ep.estimate = Some(model.predict_one(&estimate, &ep.u));
+        }
+        ctx.metrics()
+            .record(metric, started.elapsed().as_secs_f64());
+        if !ep.u.iter().all(|v| v.is_finite()) {
+            return Err(ActorError::failed(
+                "controller: non-finite rod set-point; holding",
+            ));
+        }
+        self.episode = Some(ep);
+        self.command
+            .publish(Command::new(CommandMode::Position, &ep.u))?;
+        self.reference_out.publish(Vector3 {
+            xyz: self.reference[0],
+            ..Default::default()
+        })?;
+        Ok(())
+    }
+}
