@@ -183,3 +183,98 @@ fn mppi_brings_the_plant_to_a_static_target() {
         );
     }
 }
+
+mod quick {
+    use std::sync::{Arc, OnceLock};
+    use std::time::Duration;
+
+    use actors::continuum::model::{ModelKind, ModelSpec, Weights};
+    use actors::continuum::msgs::{EpisodeSetup, Phase};
+    use runtime_core::exec::{RunOptions, RunReport, StopReason, sim};
+    use runtime_core::message::{EpisodeEvent, EpisodePhase};
+    use system_tests::{Probe, load};
+
+    fn run() -> (RunReport, Arc<Probe>) {
+        let t = load("topology/continuum_quick.yaml");
+        let probe = Probe::new();
+        let options = RunOptions {
+            taps: vec![probe.clone()],
+            ..RunOptions::for_duration(Duration::from_secs(20_000))
+        };
+        let report = sim::run(&t, &actors::registry(), &options).expect("run");
+        (report, probe)
+    }
+
+    fn first() -> &'static (RunReport, Arc<Probe>) {
+        static RUN: OnceLock<(RunReport, Arc<Probe>)> = OnceLock::new();
+        RUN.get_or_init(run)
+    }
+
+    #[test]
+    fn the_quick_study_tracks_and_repeats_its_digest() {
+        let (report, probe) = first();
+        assert_eq!(report.stop, StopReason::Requested, "the study ends itself");
+        let setups = probe.messages::<EpisodeSetup>("study", "setup");
+        let done: Vec<(EpisodeSetup, EpisodeEvent)> = probe
+            .messages::<EpisodeEvent>("study", "episode")
+            .into_iter()
+            .filter(|e| e.phase == EpisodePhase::Succeeded as u32)
+            .map(|e| {
+                (
+                    *setups
+                        .iter()
+                        .find(|s| s.episode == e.episode)
+                        .expect("setup"),
+                    e,
+                )
+            })
+            .collect();
+        assert_eq!(
+            done.len(),
+            6,
+            "2 static targets, a circle, three ablation runs"
+        );
+        for (s, e) in &done {
+            assert_eq!(s.phase, Phase::Run as u64);
+            // Closed loop tracks within 1.5 mm RMS (static targets include the approach).
+            if s.closed_loop == 1 && s.scenario != 0 {
+                assert!(e.value < 1.5e-3, "{s:?}: RMSE {:.3} mm", e.value * 1e3);
+            }
+            assert!(e.value.is_finite() && e.steps > 100, "{e:?}");
+        }
+        // Bit-for-bit repeatable, training included.
+        let (again, _) = run();
+        assert_eq!(report.digest, again.digest);
+        assert_eq!(report.messages, again.messages);
+    }
+
+    #[test]
+    fn the_trainer_publishes_loadable_weights_for_every_model() {
+        let (_, probe) = first();
+        let blobs: Vec<Vec<u8>> = probe
+            .all()
+            .into_iter()
+            .filter(|r| r.actor == "trainer" && r.port == "weights")
+            .map(|r| r.bytes)
+            .collect();
+        assert_eq!(blobs.len(), 3);
+        for (blob, kind) in blobs
+            .iter()
+            .zip([ModelKind::Anode, ModelKind::Mlp, ModelKind::Narx])
+        {
+            assert!(blob.starts_with(b"safetensors\0"));
+            let w = Weights::from_safetensors(&blob[12..], &ModelSpec::paper(kind))
+                .unwrap_or_else(|e| panic!("{kind:?}: {e}"));
+            assert_eq!(w.version, 1);
+            // And another model's spec refuses them, naming both.
+            let other = if kind == ModelKind::Mlp {
+                ModelKind::Narx
+            } else {
+                ModelKind::Mlp
+            };
+            let e = Weights::from_safetensors(&blob[12..], &ModelSpec::paper(other))
+                .expect_err("wrong model");
+            assert!(e.to_string().contains(kind.name()), "{e}");
+        }
+    }
+}

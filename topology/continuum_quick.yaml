@@ -39,6 +39,7 @@ actors:
         - { label: Circle, table: tracking, scenario: circle }
         - { label: ANODE-C, table: ablation, scenario: seen_eight, model: anode }
         - { label: MLP-C, table: ablation, scenario: seen_eight, model: mlp }
+        - { label: ANODE-O, table: ablation, scenario: seen_eight, model: anode, closed_loop: false }
 
 connections:
   - robot.tip -> camera.truth

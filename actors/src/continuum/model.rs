@@ -706,3 +706,7 @@ impl ForwardModel {
         jac
     }
 }
+
+#[cfg(test)]
+#[path = "model_tests.rs"]
+mod tests;
