@@ -193,7 +193,8 @@ impl Dense {
         out: &mut [f32],
         act: bool,
     ) {
-        let wt = &self.wt[..self.input * N];
+        // Fixed-size rows: the compiler sees every index in bounds and keeps `acc` in registers.
+        let (wt, _) = self.wt[..self.input * N].as_chunks::<N>();
         for r in 0..rows {
             let bias = match row_bias {
                 Some(b) => &b[r * N..(r + 1) * N],
@@ -202,7 +203,7 @@ impl Dense {
             let mut acc = [0.0f32; N];
             acc.copy_from_slice(bias);
             let xr = &x[r * stride_in..r * stride_in + self.input];
-            for (a, w) in xr.iter().zip(wt.chunks_exact(N)) {
+            for (a, w) in xr.iter().zip(wt) {
                 for j in 0..N {
                     acc[j] = a.mul_add(w[j], acc[j]);
                 }

@@ -34,9 +34,10 @@ pub enum Scenario {
     Helix = 5,
     /// The helix near the workspace border, with two obstacles beside it.
     ObstacleHelix = 6,
-    /// Ablation, seen: an eight in the x–y plane inside the demonstration space.
+    /// Ablation, seen: an eight in the x–y plane well inside the demonstration space
+    /// (a = 0.015, b = 0.025, T = 100 s).
     SeenEight = 7,
-    /// Ablation, unseen: a 3-D eight over the whole feasible space.
+    /// Ablation, unseen: a 3-D eight over the feasible space (a = 0.04, b = 0.05, z ± 0.012).
     UnseenEight = 8,
 }
 
@@ -133,7 +134,7 @@ impl Scenario {
                 polygon(&c, s / 60.0)
             }
             Scenario::Eight => eight(0.03, 0.05, 100.0, s, PLANE_Z, 0.0),
-            Scenario::SeenEight => eight(0.02, 0.03, 100.0, s, 0.099, 0.0),
+            Scenario::SeenEight => eight(0.015, 0.025, 100.0, s, 0.0995, 0.0),
             Scenario::UnseenEight => eight(0.04, 0.05, 100.0, s, 0.10, 0.012),
             Scenario::Helix => helix([0.0, 0.0], s),
             Scenario::ObstacleHelix => helix(OBSTACLE_HELIX_CENTRE, s),
@@ -237,8 +238,11 @@ mod tests {
                     let (u, err) = reach(&p, &x);
                     assert!(err < 1e-5, "{scenario:?} {target} at {x:?}: {err}");
                     if scenario == Scenario::SeenEight {
+                        // Well inside: within two thirds of the demonstrated box.
                         for i in 0..3 {
-                            assert!(u[i] >= demo.lower_m[i] && u[i] <= demo.upper_m[i], "{u:?}");
+                            let (lo, hi) = (demo.lower_m[i], demo.upper_m[i]);
+                            let (mid, half) = (0.5 * (lo + hi), 0.5 * (hi - lo));
+                            assert!((u[i] - mid).abs() <= 2.0 / 3.0 * half, "{u:?}");
                         }
                     }
                 }
