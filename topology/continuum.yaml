@@ -28,6 +28,9 @@ actors:
         - { kind: anode }
         - { kind: mlp }
         - { kind: narx }
+      # The paper's weights and bounds (docs/continuum.md); the obstacle penalty starts 1 mm
+      # before the 10 mm the study scores, a margin for the camera noise and the model error.
+      mppi: { samples: 500, horizon: 10, lambda: 1.0, obstacle_radius_m: 0.011 }
   trainer:
     kind: continuum.trainer
     class: async

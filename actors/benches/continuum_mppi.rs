@@ -20,6 +20,7 @@ use actors::continuum::train::{TrainConfig, train};
 
 struct Timing {
     label: String,
+    min_ms: f64,
     median_ms: f64,
     p90_ms: f64,
     runs: usize,
@@ -61,6 +62,7 @@ fn time_mppi(model: &mut ForwardModel, dynamics: Dynamics, runs: usize, label: &
     times.sort_by(f64::total_cmp);
     Timing {
         label: label.to_owned(),
+        min_ms: times[0],
         median_ms: times[times.len() / 2],
         p90_ms: times[times.len() * 9 / 10],
         runs,
@@ -208,16 +210,45 @@ fn main() {
             spec.steps
         ),
     ));
+    // Raw batched inference: one call over all K rows of one horizon step.
+    let (_, model) = &mut anode_models[0];
+    let u: Vec<f32> = (0..500 * 3)
+        .map(|k| 0.002 * ((k as f32) * 0.37).sin())
+        .collect();
+    let x = vec![0.0f32; u.len()];
+    let mut out = vec![0.0f32; u.len()];
+    model.predict(&x, &u, &mut out);
+    // The fastest of 50 calls: the machine is shared, and the least disturbed call is the one
+    // that shows what the code costs.
+    let per_call = (0..50)
+        .map(|_| {
+            let t0 = Instant::now();
+            model.predict(&x, &u, &mut out);
+            t0.elapsed().as_secs_f64()
+        })
+        .fold(f64::INFINITY, f64::min);
+    let macs = 500.0
+        * model.evaluations_per_row() as f64
+        * ModelSpec::paper(ModelKind::Anode).shape().macs() as f64;
+    let inference = format!(
+        "ANODE batched inference: 500 rows × {} evaluations in {:.3} ms, fastest of 50 calls ({:.1} GMAC/s)",
+        model.evaluations_per_row(),
+        per_call * 1e3,
+        macs / per_call * 1e-9
+    );
     println!(
         "MPPI control step, K = 500 samples × H = 10 steps, one thread (goals: ≤ 2 ms Jacobian, ≤ 20 ms full)\n"
     );
-    println!("| dynamics | median (ms) | p90 (ms) | runs |\n|---|---:|---:|---:|");
+    println!(
+        "| dynamics | fastest (ms) | median (ms) | p90 (ms) | runs |\n|---|---:|---:|---:|---:|"
+    );
     for r in &rows {
         println!(
-            "| {} | {:.3} | {:.3} | {} |",
-            r.label, r.median_ms, r.p90_ms, r.runs
+            "| {} | {:.3} | {:.3} | {:.3} | {} |",
+            r.label, r.min_ms, r.median_ms, r.p90_ms, r.runs
         );
     }
+    println!("\n{inference}");
     match python_timings() {
         Ok((version, jac, full)) => {
             println!(

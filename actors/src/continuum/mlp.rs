@@ -7,8 +7,10 @@
 //! Both use PyTorch's names for `nn.Sequential(Linear, ELU, Linear, ELU, …, Linear)`:
 //! `net.{2k}.weight` (`[out, in]`) and `net.{2k}.bias`. The batched form stores each weight
 //! transposed and zero-padded to a multiple of [`LANES`] outputs, so that its inner loop runs over
-//! whole SIMD registers held in place (const-generic accumulators); where the CPU has AVX2 and
-//! FMA the loop is compiled for them (selected at run time, so the binary runs anywhere).
+//! whole SIMD registers held in place (const-generic accumulators, the sum over inputs split into
+//! two or four independent partial sums so a narrow layer does not wait on multiply–add
+//! latency). Where the CPU has AVX-512 or AVX2 + FMA the loop is compiled for them (selected at
+//! run time, so the binary runs anywhere).
 
 use std::collections::HashMap;
 
@@ -135,6 +137,11 @@ impl Dense {
     ) {
         #[cfg(target_arch = "x86_64")]
         {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has the features the function is compiled for.
+                unsafe { self.forward_avx512(rows, x, stride_in, row_bias, out, act) };
+                return;
+            }
             if std::arch::is_x86_feature_detected!("avx2")
                 && std::arch::is_x86_feature_detected!("fma")
             {
@@ -160,6 +167,20 @@ impl Dense {
         self.forward_portable(rows, x, stride_in, row_bias, out, act);
     }
 
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    fn forward_avx512(
+        &self,
+        rows: usize,
+        x: &[f32],
+        stride_in: usize,
+        row_bias: Option<&[f32]>,
+        out: &mut [f32],
+        act: bool,
+    ) {
+        self.forward_portable(rows, x, stride_in, row_bias, out, act);
+    }
+
     #[inline(always)]
     fn forward_portable(
         &self,
@@ -170,21 +191,23 @@ impl Dense {
         out: &mut [f32],
         act: bool,
     ) {
+        // Partial sums per width, measured on this machine's Xeon: enough independent
+        // accumulators to hide the multiply–add latency, few enough to stay in registers.
         match self.output {
-            8 => self.rows_fixed::<8>(rows, x, stride_in, row_bias, out, act),
-            16 => self.rows_fixed::<16>(rows, x, stride_in, row_bias, out, act),
-            24 => self.rows_fixed::<24>(rows, x, stride_in, row_bias, out, act),
-            32 => self.rows_fixed::<32>(rows, x, stride_in, row_bias, out, act),
-            48 => self.rows_fixed::<48>(rows, x, stride_in, row_bias, out, act),
-            64 => self.rows_fixed::<64>(rows, x, stride_in, row_bias, out, act),
-            72 => self.rows_fixed::<72>(rows, x, stride_in, row_bias, out, act),
-            128 => self.rows_fixed::<128>(rows, x, stride_in, row_bias, out, act),
+            8 => self.rows_fixed::<8, 4>(rows, x, stride_in, row_bias, out, act),
+            16 => self.rows_fixed::<16, 4>(rows, x, stride_in, row_bias, out, act),
+            24 => self.rows_fixed::<24, 2>(rows, x, stride_in, row_bias, out, act),
+            32 => self.rows_fixed::<32, 2>(rows, x, stride_in, row_bias, out, act),
+            48 => self.rows_fixed::<48, 2>(rows, x, stride_in, row_bias, out, act),
+            64 => self.rows_fixed::<64, 4>(rows, x, stride_in, row_bias, out, act),
+            72 => self.rows_fixed::<72, 2>(rows, x, stride_in, row_bias, out, act),
+            128 => self.rows_fixed::<128, 2>(rows, x, stride_in, row_bias, out, act),
             _ => self.rows_any(rows, x, stride_in, row_bias, out, act),
         }
     }
 
     #[inline(always)]
-    fn rows_fixed<const N: usize>(
+    fn rows_fixed<const N: usize, const P: usize>(
         &self,
         rows: usize,
         x: &[f32],
@@ -193,28 +216,57 @@ impl Dense {
         out: &mut [f32],
         act: bool,
     ) {
-        // Fixed-size rows: the compiler sees every index in bounds and keeps `acc` in registers.
-        let (wt, _) = self.wt[..self.input * N].as_chunks::<N>();
         for r in 0..rows {
-            let bias = match row_bias {
-                Some(b) => &b[r * N..(r + 1) * N],
-                None => &self.bias[..N],
-            };
-            let mut acc = [0.0f32; N];
-            acc.copy_from_slice(bias);
-            let xr = &x[r * stride_in..r * stride_in + self.input];
-            for (a, w) in xr.iter().zip(wt) {
-                for j in 0..N {
-                    acc[j] = a.mul_add(w[j], acc[j]);
-                }
-            }
-            if act {
-                for v in &mut acc {
-                    *v = elu(*v);
-                }
-            }
-            out[r * N..(r + 1) * N].copy_from_slice(&acc);
+            self.row_split::<N, P>(r, x, stride_in, row_bias, out, act);
         }
+    }
+
+    /// One row with the sum over inputs split into `P` independent partial sums: a narrow
+    /// layer has too few accumulators to hide the multiply–add latency otherwise.
+    #[inline(always)]
+    fn row_split<const N: usize, const P: usize>(
+        &self,
+        r: usize,
+        x: &[f32],
+        stride_in: usize,
+        row_bias: Option<&[f32]>,
+        out: &mut [f32],
+        act: bool,
+    ) {
+        let (wt, _) = self.wt[..self.input * N].as_chunks::<N>();
+        let xr = &x[r * stride_in..r * stride_in + self.input];
+        let mut acc = [[0.0f32; N]; P];
+        match row_bias {
+            Some(b) => acc[0].copy_from_slice(&b[r * N..(r + 1) * N]),
+            None => acc[0].copy_from_slice(&self.bias[..N]),
+        }
+        let (wc, wrest) = wt.as_chunks::<P>();
+        let (xc, xrest) = xr.as_chunks::<P>();
+        for (ws, xs) in wc.iter().zip(xc) {
+            for p in 0..P {
+                let a = xs[p];
+                for j in 0..N {
+                    acc[p][j] = a.mul_add(ws[p][j], acc[p][j]);
+                }
+            }
+        }
+        for (w, a) in wrest.iter().zip(xrest) {
+            for j in 0..N {
+                acc[0][j] = a.mul_add(w[j], acc[0][j]);
+            }
+        }
+        let mut sum = acc[0];
+        for p in 1..P {
+            for j in 0..N {
+                sum[j] += acc[p][j];
+            }
+        }
+        if act {
+            for v in &mut sum {
+                *v = elu(*v);
+            }
+        }
+        out[r * N..(r + 1) * N].copy_from_slice(&sum);
     }
 
     fn rows_any(
