@@ -7,10 +7,12 @@
 //!
 //! - **closed loop**: MPPI from the camera's tip ([`super::mppi`]), Jacobian or full rollouts as
 //!   the episode says;
-//! - **open loop** (the ablation): no camera; the model's own prediction `x̂` stands in for the
-//!   tip, and the rods move by `Δu = J⁺ (x_ref − x̂)`, the damped pseudo-inverse of the model's
-//!   Jacobian, within the same velocity bound. For the static models `x̂ = model(u)`; for the
-//!   NARX `x̂` is its own recursion from the first observation.
+//! - **open loop** (the ablation): no camera. The rods follow the reference's motion through
+//!   the damped pseudo-inverse of the model's Jacobian, `Δu = J⁺ Δx_ref` (the paper's
+//!   `u̇ = J⁺ ẋ`), within the same velocity bound; during the lead-in they go to the first
+//!   reference point by `Δu = J⁺ (x_ref − x̂)`, the model's own prediction `x̂` standing in for
+//!   the tip. For the static models `x̂ = model(u)`; for the NARX `x̂` is its own recursion from
+//!   the first observation.
 //!
 //! The rod set-point `u ← clamp(u + v·dt)` goes to the plant as a position command. Decision
 //! times are recorded as run metrics (`mppi.jacobian`, `mppi.full`, `open_loop`), never in
@@ -261,7 +263,14 @@ impl Actor for Controller {
             let jac = model.jacobian(&estimate, &ep.u, self.p.mppi.jacobian_step_m);
             let bound = self.p.mppi.velocity_bound_m_s * dt;
             if let Some(pinv) = damped_pinv(&jac, self.p.open_loop_damping) {
-                let e: V3 = std::array::from_fn(|i| self.reference[0][i] - estimate[i]);
+                // The lead-in reaches the first point through the model; then the reference's
+                // own motion is followed, u̇ = J⁺ ẋ_ref, as in the paper.
+                let e: V3 = if t < scenario.lead_in_s() {
+                    std::array::from_fn(|i| self.reference[0][i] - estimate[i])
+                } else {
+                    let now = scenario.reference(setup.target as usize, t);
+                    std::array::from_fn(|i| self.reference[0][i] - now[i])
+                };
                 let du: V3 = std::array::from_fn(|r| {
                     (0..3)
                         .map(|c| pinv[r][c] * e[c])
