@@ -278,3 +278,39 @@ mod quick {
         }
     }
 }
+
+#[test]
+fn bad_parameters_are_refused_with_the_field_named() {
+    let quick = std::fs::read_to_string(system_tests::root().join("topology/continuum_quick.yaml"))
+        .expect("quick topology");
+    for (from, to, field) in [
+        (
+            "robot:    { kind: continuum.plant, rate_hz: 150 }",
+            "robot:    { kind: continuum.plant, rate_hz: 150, params: { robot: { length_m: -0.1 } } }",
+            "robot.length_m",
+        ),
+        ("demo_samples: 1500", "demo_samples: 3", "demo_samples"),
+        (
+            "anode: { iterations: 1500 }",
+            "anode: { iterations: 1500, points: 2 }",
+            "anode",
+        ),
+        (
+            "scenario: circle }",
+            "scenario: spiral }",
+            "experiments.1.scenario",
+        ),
+        (
+            "- { kind: narx }",
+            "- { kind: narx }\n        - { kind: narx }",
+            "models.3",
+        ),
+    ] {
+        assert!(quick.contains(from), "{from}");
+        let text = quick.replacen(from, to, 1);
+        let e = system_tests::load_str(&text)
+            .expect_err("refused")
+            .to_string();
+        assert!(e.contains(field), "{field}: {e}");
+    }
+}
