@@ -342,18 +342,34 @@ impl Weights {
         Ok(bytes)
     }
 
-    /// The normalisation stored with the weights.
-    pub fn normalisation(&self) -> Normalisation {
-        let g = |n: &str| {
-            let v = &self.tensors[&format!("norm.{n}")];
-            [v[0], v[1], v[2]]
+    /// The normalisation stored with the weights (an error names a missing or short tensor,
+    /// or a zero scale).
+    pub fn normalisation(&self) -> Result<Normalisation, WeightsError> {
+        let g = |n: &str| -> Result<[f32; 3], WeightsError> {
+            let name = format!("norm.{n}");
+            match self.tensors.get(&name) {
+                Some(v) if v.len() == 3 => Ok([v[0], v[1], v[2]]),
+                _ => Err(WeightsError::Tensor {
+                    name,
+                    problem: "missing or not 3 values".into(),
+                }),
+            }
         };
-        Normalisation {
-            u_offset: g("u_offset"),
-            u_scale: g("u_scale"),
-            x_offset: g("x_offset"),
-            x_scale: g("x_scale"),
+        let norm = Normalisation {
+            u_offset: g("u_offset")?,
+            u_scale: g("u_scale")?,
+            x_offset: g("x_offset")?,
+            x_scale: g("x_scale")?,
+        };
+        for (name, scale) in [
+            ("norm.u_scale", norm.u_scale),
+            ("norm.x_scale", norm.x_scale),
+        ] {
+            if scale.iter().any(|v| *v == 0.0 || !v.is_finite()) {
+                return Err(WeightsError::ZeroScale(name.into()));
+            }
         }
+        Ok(norm)
     }
 
     /// Stores `norm` into the tensors.
@@ -453,7 +469,7 @@ impl ForwardModel {
             b: buf(widest),
         };
         Ok(Self {
-            norm: weights.normalisation(),
+            norm: weights.normalisation()?,
             spec,
             net,
             input_rows,

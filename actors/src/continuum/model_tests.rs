@@ -29,7 +29,7 @@ fn candle_anode(w: &Weights, u: &[[f32; 3]]) -> Vec<[f32; 3]> {
     let spec = &w.spec;
     let net = CandleMlp::new(&spec.shape(), &mut seeded(0), 1.0).expect("net");
     net.set_tensors(&w.tensors, "net").expect("set");
-    let n = w.normalisation();
+    let n = w.normalisation().expect("normalisation");
     let rows: Vec<f32> = u
         .iter()
         .flat_map(|r| (0..3).map(move |i| (r[i] - n.u_offset[i]) * n.u_scale[i]))
@@ -133,10 +133,14 @@ fn weights_round_trip_and_bad_files_are_refused() {
     let e =
         Weights::from_safetensors(&bad.to_safetensors().expect("write"), &spec).expect_err("zero");
     assert!(matches!(e, WeightsError::ZeroScale(_)), "{e}");
-    // A tensor missing.
+    // A tensor missing: not written, and not usable for inference either.
     let mut bad = w;
     bad.tensors.remove("norm.u_offset");
     assert!(bad.to_safetensors().is_err());
+    assert!(matches!(
+        ForwardModel::new(&bad),
+        Err(WeightsError::Tensor { .. })
+    ));
 }
 
 #[test]

@@ -245,10 +245,10 @@ impl Mppi {
         dt: f64,
         rng: &mut impl rand::Rng,
     ) -> V3 {
-        let (k, h) = (
-            self.p.samples,
-            self.p.horizon.min(task.reference.len().max(1)),
-        );
+        if task.reference.is_empty() {
+            return [0.0; 3]; // nothing to track: hold still
+        }
+        let (k, h) = (self.p.samples, self.p.horizon.min(task.reference.len()));
         let bound = self.p.velocity_bound_m_s as f32;
         let sigma = self.p.sigma_m_s.map(|s| s as f32);
         fill_gaussian(&mut self.noise[..k * h * 3], rng);
@@ -286,7 +286,7 @@ impl Mppi {
         }
         let jac: [[f32; 3]; 3] = self.jacobian.map(|r| r.map(|v| v as f32));
         for t in 0..h {
-            let reference = task.reference[t.min(task.reference.len() - 1)].map(|v| v as f32);
+            let reference = task.reference[t].map(|v| v as f32);
             let nominal = self.nominal[t];
             for s in 0..k {
                 let e = &mut self.noise[(s * h + t) * 3..(s * h + t) * 3 + 3];
