@@ -184,6 +184,64 @@ fn mppi_brings_the_plant_to_a_static_target() {
     }
 }
 
+#[test]
+fn the_affordance_term_holds_a_locked_axis() {
+    // Target 15 mm away in x and 4 mm in z; with z locked at its start the tip moves in x only.
+    let t = trained();
+    let robot = RobotParams::default();
+    let mut model = ForwardModel::new(&t.weights).expect("weights");
+    let mut rng = seeded(12);
+    let dt = 1.0 / 15.0;
+    let target = [0.015, 0.0, 0.104];
+    let mut finals = Vec::new();
+    for locked in [false, true] {
+        let mut mppi = Mppi::new(MppiParams {
+            w_affordance: 2000.0,
+            ..MppiParams::default()
+        });
+        let mut act = Actuators::rest();
+        let (mut u, mut v) = ([0.0; 3], [0.0; 3]);
+        let anchor = tip(&robot, &act.rod);
+        for _ in 0..(15.0 / dt) as usize {
+            let measured = tip(&robot, &act.rod);
+            let reference = [target; 10];
+            let task = Task {
+                reference: &reference,
+                obstacles: &[],
+                affordance: locked.then_some(([false, false, true], anchor)),
+            };
+            v = mppi.step(
+                &mut model,
+                &measured,
+                &u,
+                &v,
+                &task,
+                (&robot.lower(), &robot.upper()),
+                dt,
+                &mut rng,
+            );
+            u = robot.clamp(&std::array::from_fn(|i| u[i] + v[i] * dt));
+            for _ in 0..10 {
+                act.step(&robot, &u, dt / 10.0);
+            }
+        }
+        finals.push((tip(&robot, &act.rod), anchor));
+    }
+    let ((free, _), (held, anchor)) = (finals[0], finals[1]);
+    assert!((free[2] - target[2]).abs() < 1e-3, "free: z {:.4}", free[2]);
+    assert!(
+        (held[2] - anchor[2]).abs() < 1.5e-3,
+        "locked: z moved from {:.4} to {:.4}",
+        anchor[2],
+        held[2]
+    );
+    assert!(
+        (held[0] - target[0]).abs() < 2e-3,
+        "locked: x {:.4}",
+        held[0]
+    );
+}
+
 mod quick {
     use std::sync::{Arc, OnceLock};
     use std::time::Duration;
