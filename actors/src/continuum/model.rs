@@ -560,7 +560,7 @@ impl ForwardModel {
             for i in 0..3 {
                 let ui = (u[3 * r + i] - nm.u_offset[i]) * nm.u_scale[i];
                 for (o, wi) in bias.iter_mut().zip(&self.input_rows[i * h0..(i + 1) * h0]) {
-                    *o = ui.mul_add(*wi, *o);
+                    *o += ui * wi;
                 }
             }
         }
@@ -570,12 +570,13 @@ impl ForwardModel {
         let field = |src: &[f32], dst: &mut [f32], fb: &[f32], a: &mut [f32], bb: &mut [f32]| {
             net.forward(n, src, w, Some(fb), a, bb, dst);
         };
-        // stage = z + Σ c·v, over the used rows.
+        // stage = z + Σ c·v, over the used rows. A plain multiply and add, not `mul_add`: this
+        // code is not compiled for FMA, where `mul_add` would be a library call per element.
         fn combine(z: &[f32], terms: &[(f32, &[f32])], out: &mut [f32]) {
             out.copy_from_slice(z);
             for (c, v) in terms {
                 for (o, x) in out.iter_mut().zip(v.iter()) {
-                    *o = c.mul_add(*x, *o);
+                    *o += c * x;
                 }
             }
         }
