@@ -74,7 +74,7 @@ import time, warnings, torch, torch.nn as nn
 warnings.filterwarnings("ignore")
 from pytorch_mppi import MPPI
 from torchdiffeq import odeint
-torch.set_num_threads(int(__import__('os').environ.get('TORCH_THREADS', '2')))
+torch.set_num_threads(int(__import__('os').environ.get('TORCH_THREADS', '1')))
 torch.manual_seed(0)
 K, H, P = 500, 10, 64
 net = nn.Sequential(nn.Linear(3 + P + 3, 64), nn.ELU(), nn.Linear(64, 32), nn.ELU(),
