@@ -4,9 +4,11 @@
 //! - [`demo`]: a mass–spring–damper plant under PID control; the generic system the runtime's
 //!   own tests and benches use, independent of any paper.
 //! - [`h2arm`]: the H₂Arm reaching study (BSP teacher, GRU behavioural cloning).
+//! - [`continuum`]: the continuum robot (augmented neural ODE from 25 samples, MPPI control).
 //!
 //! [`registry`] returns every kind, as `runtime kinds` lists them.
 
+pub mod continuum;
 pub mod demo;
 pub mod h2arm;
 
@@ -22,5 +24,6 @@ pub fn registry() -> Registry {
     let mut r = Registry::new();
     demo::register(&mut r);
     h2arm::register(&mut r);
+    continuum::register(&mut r);
     r
 }
