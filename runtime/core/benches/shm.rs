@@ -8,7 +8,9 @@
 //!   messages up to 64 KB, blobs above). Both sides poll; both write the payload into a loaned
 //!   sample on every send. The runtime's subscriber also copies the message out of shared
 //!   memory (actors keep values across ticks), raw iceoryx2 reads it in place.
-//! - **Throughput**: a burst into a queue subscriber in the echo process.
+//! - **Throughput**: a burst of fixed messages, sent back to back, into a queue(1024) subscriber
+//!   in a sink process that counts them (rate between the first and the last it received, and
+//!   how many of the burst it got: the publisher never waits, so a slower reader loses some).
 //! - **Fan-out**: one publisher, 1, 4 and 16 echo processes; the time until all have answered.
 //!
 //! The measuring process is pinned to CPU 0 and the echo processes to CPU 1.
@@ -228,8 +230,171 @@ fn echo_main(role: &str, args: &[String]) {
         "raw-64k" => echo_raw::<P64K>(run, id, count),
         "ours-blob" => echo_blob_ours(run, count),
         "raw-blob" => echo_blob_raw(run, count, args[3].parse().expect("len")),
+        "sink-ours-64" => sink_ours::<P64>(run, count),
+        "sink-ours-1k" => sink_ours::<P1K>(run, count),
+        "sink-ours-16k" => sink_ours::<P16K>(run, count),
+        "sink-ours-64k" => sink_ours::<P64K>(run, count),
+        "sink-raw-64" => sink_raw::<P64>(run, count),
+        "sink-raw-1k" => sink_raw::<P1K>(run, count),
+        "sink-raw-16k" => sink_raw::<P16K>(run, count),
+        "sink-raw-64k" => sink_raw::<P64K>(run, count),
         other => panic!("unknown role {other}"),
     }
+}
+
+// ---- throughput: a burst into a sink process ----------------------------------------------
+
+fn now_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Counts what arrives until `last` arrives or nothing came for 300 ms; returns (received,
+/// ns from the first to the last).
+fn count_burst(mut next: impl FnMut() -> Option<u64>, last: u64) -> (u64, u64) {
+    let (mut got, mut first, mut end) = (0u64, 0u64, 0u64);
+    let mut idle = Instant::now();
+    loop {
+        match next() {
+            Some(seq) => {
+                let t = now_ns();
+                if got == 0 {
+                    first = t;
+                }
+                got += 1;
+                end = t;
+                idle = Instant::now();
+                if seq == last {
+                    break;
+                }
+            }
+            None => {
+                if got > 0 && idle.elapsed() > Duration::from_millis(300) {
+                    break;
+                }
+                if got == 0 && idle.elapsed() > Duration::from_secs(20) {
+                    break;
+                }
+                std::hint::spin_loop();
+            }
+        }
+    }
+    (got, end.saturating_sub(first))
+}
+
+fn sink_ours<M: Message>(run: &str, count: u64) {
+    let t = transport("sink-ours", 16);
+    let mut rx = t
+        .subscriber::<M>(&key(run, "ping"), InputMode::Queue(1024), None)
+        .expect("sink subscriber");
+    let mut tx = t.publisher::<P64>(&key(run, "pong0")).expect("reply");
+    let (got, ns) = count_burst(|| rx.try_recv().map(|m| m.header().seq), count);
+    let mut reply = <P64 as bytemuck::Zeroable>::zeroed();
+    reply.header.seq = 1;
+    reply.data[0] = got;
+    reply.data[1] = ns;
+    tx.send(&reply).expect("reply");
+    std::thread::sleep(Duration::from_millis(200));
+}
+
+fn sink_raw<M: Message>(run: &str, count: u64) {
+    let node = raw_node();
+    let sub = raw_service::<M>(&node, &format!("raw/{run}/ping"), 16)
+        .subscriber_builder()
+        .buffer_size(1024)
+        .create()
+        .expect("sub");
+    let publ = raw_service::<P64>(&node, &format!("raw/{run}/pong0"), 16)
+        .publisher_builder()
+        .create()
+        .expect("pub");
+    let (got, ns) = count_burst(
+        || {
+            sub.receive()
+                .expect("receive")
+                .map(|s| s.payload().header().seq)
+        },
+        count,
+    );
+    let mut reply = <P64 as bytemuck::Zeroable>::zeroed();
+    reply.header.seq = 1;
+    reply.data[0] = got;
+    reply.data[1] = ns;
+    publ.loan_uninit()
+        .expect("loan")
+        .write_payload(reply)
+        .send()
+        .expect("send");
+    std::thread::sleep(Duration::from_millis(200));
+}
+
+/// Sends `count` messages back to back into a sink; returns (received, messages/s).
+fn burst_ours<M: Message>(role: &str, count: u64) -> (u64, f64) {
+    let run = run_name(role);
+    let t = transport("burst-ours", 16);
+    let mut tx = t.publisher::<M>(&key(&run, "ping")).expect("ping");
+    let mut rx = t
+        .subscriber::<P64>(&key(&run, "pong0"), InputMode::Queue(4), None)
+        .expect("reply");
+    let child = spawn(role, &[run.clone(), "0".into(), count.to_string()]);
+    std::thread::sleep(Duration::from_millis(300));
+    let mut m = <M as bytemuck::Zeroable>::zeroed();
+    for n in 1..=count {
+        m.header_mut().seq = n;
+        tx.send(&m).expect("send");
+    }
+    let reply = spin(|| rx.try_recv());
+    reap(vec![child]);
+    (reply.data[0], reply.data[0] as f64 / (reply.data[1].max(1) as f64 * 1e-9))
+}
+
+fn burst_raw<M: Message>(role: &str, count: u64) -> (u64, f64) {
+    let run = run_name(role);
+    let node = raw_node();
+    let publ = raw_service::<M>(&node, &format!("raw/{run}/ping"), 16)
+        .publisher_builder()
+        .create()
+        .expect("pub");
+    let sub = raw_service::<P64>(&node, &format!("raw/{run}/pong0"), 16)
+        .subscriber_builder()
+        .buffer_size(4)
+        .create()
+        .expect("sub");
+    let child = spawn(role, &[run.clone(), "0".into(), count.to_string()]);
+    std::thread::sleep(Duration::from_millis(300));
+    let mut m = <M as bytemuck::Zeroable>::zeroed();
+    for n in 1..=count {
+        m.header_mut().seq = n;
+        publ.loan_uninit()
+            .expect("loan")
+            .write_payload(m)
+            .send()
+            .expect("send");
+    }
+    let reply = spin(|| sub.receive().expect("receive").map(|s| *s.payload()));
+    reap(vec![child]);
+    (reply.data[0], reply.data[0] as f64 / (reply.data[1].max(1) as f64 * 1e-9))
+}
+
+fn throughput<M: Message>(label: &str, role: &str, count: u64) {
+    let (og, ours) = burst_ours::<M>(&format!("sink-ours-{role}"), count);
+    let (rg, raw) = burst_raw::<M>(&format!("sink-raw-{role}"), count);
+    let mb = |rate: f64| rate * size_of::<M>() as f64 / 1e6;
+    println!(
+        "| {label:<8} | {:>10.0} | {:>8.1} | {:>6.1} % | {:>10.0} | {:>8.1} | {:>6.1} % | {:>5.2}× |",
+        ours,
+        mb(ours),
+        100.0 * og as f64 / count as f64,
+        raw,
+        mb(raw),
+        100.0 * rg as f64 / count as f64,
+        ours / raw
+    );
 }
 
 // ---- the measuring process -----------------------------------------------------------------
@@ -480,6 +645,16 @@ fn main() {
         }
         latency_row(&format!("blob {} MiB, 1 sub", len >> 20), ours, raw);
     }
+    println!("\nthroughput: a burst of messages into a queue(1024) subscriber in another process\n");
+    println!(
+        "| payload  | ours msg/s | ours MB/s | ours got | raw msg/s | raw MB/s | raw got | ratio |"
+    );
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|");
+    let burst = if quick { 20_000 } else { 200_000 };
+    throughput::<P64>("64 B", "64", burst);
+    throughput::<P1K>("1 KiB", "1k", burst);
+    throughput::<P16K>("16 KiB", "16k", burst / 4);
+    throughput::<P64K>("64 KiB", "64k", burst / 10);
     println!("\nfan-out: time until every subscriber has answered, halved, µs\n");
     println!(
         "| payload                | ours p50 | ours p99 | ours p99.9 | raw p50 | raw p99 | raw p99.9 | p50 ratio |"
