@@ -350,7 +350,10 @@ fn burst_ours<M: Message>(role: &str, count: u64) -> (u64, f64) {
     }
     let reply = spin(|| rx.try_recv());
     reap(vec![child]);
-    (reply.data[0], reply.data[0] as f64 / (reply.data[1].max(1) as f64 * 1e-9))
+    (
+        reply.data[0],
+        reply.data[0] as f64 / (reply.data[1].max(1) as f64 * 1e-9),
+    )
 }
 
 fn burst_raw<M: Message>(role: &str, count: u64) -> (u64, f64) {
@@ -378,7 +381,10 @@ fn burst_raw<M: Message>(role: &str, count: u64) -> (u64, f64) {
     }
     let reply = spin(|| sub.receive().expect("receive").map(|s| *s.payload()));
     reap(vec![child]);
-    (reply.data[0], reply.data[0] as f64 / (reply.data[1].max(1) as f64 * 1e-9))
+    (
+        reply.data[0],
+        reply.data[0] as f64 / (reply.data[1].max(1) as f64 * 1e-9),
+    )
 }
 
 fn throughput<M: Message>(label: &str, role: &str, count: u64) {
@@ -645,7 +651,9 @@ fn main() {
         }
         latency_row(&format!("blob {} MiB, 1 sub", len >> 20), ours, raw);
     }
-    println!("\nthroughput: a burst of messages into a queue(1024) subscriber in another process\n");
+    println!(
+        "\nthroughput: a burst of messages into a queue(1024) subscriber in another process\n"
+    );
     println!(
         "| payload  | ours msg/s | ours MB/s | ours got | raw msg/s | raw MB/s | raw got | ratio |"
     );
