@@ -1,0 +1,117 @@
+//! Tests of the iceoryx2 transport: the conformance suite, plus what is particular to it.
+
+#[cfg(test)]
+mod conformance_tests {
+    use super::super::*;
+
+    crate::transport_conformance_tests!(
+        Iceoryx2::builder("conformance")
+            .default_plan(TopicPlan {
+                depth: 20_000,
+                subscribers: 6,
+            })
+            .build()
+            .expect("iceoryx2 transport")
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::*;
+    use crate::message::Scalar;
+
+    #[test]
+    fn latest_follows_every_send_beside_a_deep_queue() {
+        let key = crate::transport::conformance::unique_key("latest-deep");
+        let mut plans = HashMap::new();
+        plans.insert(
+            key.clone(),
+            TopicPlan {
+                depth: 1024,
+                subscribers: 6,
+            },
+        );
+        let t = Iceoryx2::builder("latest-deep")
+            .plans(plans)
+            .build()
+            .expect("transport");
+        let mut tx = t.publisher::<Scalar>(&key).expect("publisher");
+        let mut latest = t
+            .subscriber::<Scalar>(&key, InputMode::Latest, None)
+            .expect("latest");
+        let mut queue = t
+            .subscriber::<Scalar>(&key, InputMode::Queue(1024), None)
+            .expect("queue");
+        for n in 1..=3000u64 {
+            let mut m = Scalar::default();
+            m.header.seq = n;
+            tx.send(&m).expect("send");
+            if n % 5 == 0 {
+                assert_eq!(
+                    latest.try_recv().map(|m| m.header.seq),
+                    Some(n),
+                    "latest at {n}"
+                );
+            }
+            if n % 500 == 0 {
+                while queue.try_recv().is_some() {}
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod blob_tests {
+    use super::super::*;
+
+    #[test]
+    fn a_64_mib_blob_arrives_whole() {
+        let key = crate::transport::conformance::unique_key("blob-64m");
+        let t = Iceoryx2::builder("blob-64m")
+            .default_plan(TopicPlan {
+                depth: 2,
+                subscribers: 2,
+            })
+            .build()
+            .expect("transport");
+        let mut tx = t.blob_publisher(&key).expect("publisher");
+        let mut rx = t
+            .blob_subscriber(&key, InputMode::Latest, None)
+            .expect("subscriber");
+        let data: Vec<u8> = (0..64usize << 20).map(|i| (i % 251) as u8).collect();
+        tx.send(&Blob::new("weights/safetensors", data.clone()))
+            .expect("send 64 MiB");
+        let got = rx.try_recv().expect("the blob arrived");
+        assert_eq!(&*got.format, "weights/safetensors");
+        assert!(got.data[..] == data[..], "64 MiB arrived changed");
+    }
+
+    #[test]
+    fn an_actor_holding_many_large_blobs_never_starves_the_publisher() {
+        let key = crate::transport::conformance::unique_key("blob-hold");
+        let t = Iceoryx2::builder("blob-hold")
+            .default_plan(TopicPlan {
+                depth: 16,
+                subscribers: 2,
+            })
+            .build()
+            .expect("transport");
+        let mut tx = t.blob_publisher(&key).expect("publisher");
+        let mut rx = t
+            .blob_subscriber(&key, InputMode::Queue(16), None)
+            .expect("subscriber");
+        let mut held = Vec::new();
+        for k in 0..(MAX_LENT as u8 + 6) {
+            let data = vec![k; LEND_MIN_BYTES * 2];
+            tx.send(&Blob::new("test/bytes", data)).expect("send");
+            held.push(rx.try_recv().expect("arrived"));
+        }
+        for (k, b) in held.iter().enumerate() {
+            assert!(b.data.iter().all(|&x| x == k as u8), "blob {k} changed");
+        }
+        drop(held);
+        tx.send(&Blob::new("test/bytes", vec![9; LEND_MIN_BYTES]))
+            .expect("send after release");
+        assert_eq!(rx.try_recv().map(|b| b.data[0]), Some(9));
+    }
+}
