@@ -16,7 +16,7 @@ mod conformance_tests {
 }
 
 #[cfg(test)]
-mod tests {
+mod particular {
     use super::super::*;
     use crate::message::Scalar;
 
