@@ -247,8 +247,7 @@ impl Supervisor<'_> {
             };
             signal(child, libc::SIGTERM);
             let until = Instant::now() + STOP_GRACE;
-            loop {
-                let child = self.procs[i].child.as_mut().expect("running");
+            while let Some(child) = self.procs[i].child.as_mut() {
                 if let Ok(Some(status)) = child.try_wait() {
                     self.pump(Duration::from_millis(20));
                     let p = &mut self.procs[i];

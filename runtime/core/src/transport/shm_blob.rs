@@ -1,0 +1,115 @@
+//! Blobs over iceoryx2: `[u8]` slice services, and large received blobs lent from shared
+//! memory instead of copied (see the parent module's docs).
+
+use super::*;
+
+pub(super) struct BlobSender {
+    pub(super) key: TopicKey,
+    pub(super) publisher: Arc<Publisher<Svc, [u8], BlobEnvelope>>,
+    pub(super) notifier: Notifier<Svc>,
+    pub(super) stamp: Stamp,
+    pub(super) tap: Option<Arc<dyn Tap>>,
+    pub(super) inner: Arc<Inner>,
+}
+
+impl Sender<Blob> for BlobSender {
+    fn send(&mut self, blob: &Blob) -> Result<(), TransportError> {
+        let format = blob.format.as_bytes();
+        if format.len() > MAX_FORMAT_LEN {
+            return Err(backend(
+                &self.key,
+                "blob format",
+                format!("`{}` is longer than {MAX_FORMAT_LEN} bytes", blob.format),
+            ));
+        }
+        if let Some(tap) = &self.tap {
+            let mut bytes = Vec::with_capacity(format.len() + 1 + blob.data.len());
+            bytes.extend_from_slice(format);
+            bytes.push(0);
+            bytes.extend_from_slice(&blob.data);
+            tap.published(&self.key, BLOB_TYPE_NAME, &bytes);
+        }
+        let mut sample = self
+            .publisher
+            .loan_slice_uninit(blob.data.len())
+            .map_err(|e| backend(&self.key, "loaning a blob", e))?;
+        let header = sample.user_header_mut();
+        header.envelope = self.stamp.next();
+        header.header = blob.header;
+        header.format_len = format.len() as u64;
+        header.format = [0; MAX_FORMAT_LEN];
+        header.format[..format.len()].copy_from_slice(format);
+        sample
+            .write_from_slice(&blob.data)
+            .send()
+            .map_err(|e| backend(&self.key, "sending a blob", e))?;
+        self.inner.sent.fetch_add(1, Ordering::Relaxed);
+        let _ = self.notifier.notify();
+        Ok(())
+    }
+}
+
+pub(super) struct BlobReceiver {
+    pub(super) subscriber: Arc<Subscriber<Svc, [u8], BlobEnvelope>>,
+    pub(super) gaps: Gaps,
+    pub(super) lent: Vec<Weak<LentSample>>,
+    pub(super) _wake: Option<WakeGuard>,
+}
+
+/// A received blob sample lent to actors: its bytes stay in the publisher's shared memory until
+/// the last [`Bytes`] clone of it is dropped, then the sample goes back.
+pub(super) struct LentSample {
+    sample: iceoryx2::sample::Sample<Svc, [u8], BlobEnvelope>,
+    _subscriber: Arc<Subscriber<Svc, [u8], BlobEnvelope>>,
+}
+
+// SAFETY: with `ipc_threadsafe` the subscriber state a sample refers to is behind a mutex, and
+// its payload is shared memory mapped for as long as the sample (and the subscriber it keeps
+// alive) lives, so reading it or releasing it from another thread is sound. The sample is
+// never mutated.
+unsafe impl Send for LentSample {}
+// SAFETY: see above; shared access only reads the payload.
+unsafe impl Sync for LentSample {}
+
+impl AsRef<[u8]> for LentSample {
+    fn as_ref(&self) -> &[u8] {
+        self.sample.payload()
+    }
+}
+
+impl BlobReceiver {
+    /// Lends a sample if it is large and few are lent already; otherwise copies it, so that
+    /// actors holding many blobs never exhaust the subscriber's borrowing limit.
+    fn bytes(&mut self, sample: iceoryx2::sample::Sample<Svc, [u8], BlobEnvelope>) -> Bytes {
+        self.lent.retain(|w| w.strong_count() > 0);
+        if sample.payload().len() < LEND_MIN_BYTES || self.lent.len() >= MAX_LENT {
+            return Bytes::from(sample.payload());
+        }
+        let lent = Arc::new(LentSample {
+            sample,
+            _subscriber: Arc::clone(&self.subscriber),
+        });
+        self.lent.push(Arc::downgrade(&lent));
+        Bytes::from_owner(lent)
+    }
+}
+
+impl Receiver<Blob> for BlobReceiver {
+    fn try_recv(&mut self) -> Option<Blob> {
+        loop {
+            let sample = self.subscriber.receive().ok()??;
+            let h = *sample.user_header();
+            if !self.gaps.accept(&h.envelope) {
+                continue;
+            }
+            let len = (h.format_len as usize).min(MAX_FORMAT_LEN);
+            let format = String::from_utf8_lossy(&h.format[..len]).into_owned();
+            let mut blob = Blob::new(&format, self.bytes(sample));
+            blob.header = h.header;
+            return Some(blob);
+        }
+    }
+    fn dropped(&self) -> u64 {
+        self.gaps.dropped
+    }
+}
