@@ -45,6 +45,8 @@ pub mod conformance;
 pub mod fabric;
 pub mod inproc;
 pub mod shm;
+pub mod zenoh;
+pub mod zenoh_config;
 
 use std::fmt;
 use std::sync::Arc;

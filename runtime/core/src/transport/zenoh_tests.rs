@@ -1,0 +1,167 @@
+//! Tests of the zenoh transport: the conformance suite between two sessions joined over TCP on
+//! loopback, plus what is particular to zenoh.
+
+use super::*;
+use crate::transport::conformance::{recv_within, unique_key};
+use crate::transport::zenoh_config::SessionConfig;
+
+/// A free TCP port on loopback (bound, then released).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+fn open(config: SessionConfig) -> zenoh::Session {
+    zenoh::open(config.build().expect("config"))
+        .wait()
+        .expect("zenoh session")
+}
+
+/// Two sessions, one listening and one connecting, joined before this returns.
+pub(crate) fn session_pair() -> (zenoh::Session, zenoh::Session) {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let a = open(SessionConfig::peer(vec![endpoint.clone()], vec![]));
+    let b = open(SessionConfig::peer(vec![], vec![endpoint]));
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while b.info().peers_zid().wait().next().is_none() {
+        assert!(std::time::Instant::now() < deadline, "sessions never met");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    (a, b)
+}
+
+/// Waits until `session` routes publications on `key` to a subscriber somewhere.
+fn wait_until_routed(session: &zenoh::Session, key: &TopicKey) {
+    let probe = session
+        .declare_publisher(key_expr(key))
+        .wait()
+        .expect("probe");
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while !probe.matching_status().wait().expect("matching").matching() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "subscriber never seen"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// Publishes on one session and subscribes on the other: every message crosses TCP.
+fn loopback() -> Zenoh {
+    let (a, b) = session_pair();
+    Zenoh::from_sessions(a, b, None)
+}
+
+mod conformance_tests {
+    crate::transport_conformance_tests!(super::loopback());
+}
+
+#[test]
+fn attachment_round_trips_and_refuses_garbage() {
+    let att = Attachment {
+        publisher: 0x0123_4567_89ab_cdef,
+        seq: 42,
+        replay: true,
+    };
+    assert_eq!(Attachment::from_bytes(&att.to_bytes()), Some(att));
+    assert_eq!(Attachment::from_bytes(&[0; 16]), None);
+    let mut bad = att.to_bytes();
+    bad[16] = 7;
+    assert_eq!(Attachment::from_bytes(&bad), None);
+}
+
+#[test]
+fn foreign_samples_are_counted_not_delivered() {
+    use crate::message::Vector3;
+    let (a, b) = session_pair();
+    let t = Zenoh::from_sessions(b.clone(), b, None);
+    let key = unique_key("foreign");
+    let mut rx = t
+        .subscriber::<Vector3>(&key, InputMode::Queue(8), None)
+        .expect("subscriber");
+    wait_until_routed(&a, &key);
+    let raw = a.declare_publisher(key_expr(&key)).wait().expect("raw");
+    let good = Attachment {
+        publisher: 1,
+        seq: 1,
+        replay: false,
+    };
+    // Wrong encoding, no attachment, wrong length: each refused and counted.
+    raw.put(vec![0u8; std::mem::size_of::<Vector3>()])
+        .attachment(good.to_bytes().to_vec())
+        .wait()
+        .expect("put");
+    raw.put(vec![0u8; std::mem::size_of::<Vector3>()])
+        .encoding(encoding("rt.Vector3"))
+        .wait()
+        .expect("put");
+    raw.put(vec![0u8; 3])
+        .encoding(encoding("rt.Vector3"))
+        .attachment(good.to_bytes().to_vec())
+        .wait()
+        .expect("put");
+    let mut v = Vector3::default();
+    v.header.seq = 9;
+    raw.put(crate::message::Message::as_bytes(&v).to_vec())
+        .encoding(encoding("rt.Vector3"))
+        .attachment(good.to_bytes().to_vec())
+        .wait()
+        .expect("put");
+    assert_eq!(recv_within(rx.as_mut()).map(|m| m.header.seq), Some(9));
+    assert_eq!(t.rejected(), 3, "three bad samples");
+    assert_eq!(rx.try_recv(), None);
+}
+
+#[test]
+fn a_publisher_of_another_type_on_the_network_is_refused() {
+    use crate::message::{Scalar, Vector3};
+    let (a, b) = session_pair();
+    let pubs = Zenoh::from_sessions(a.clone(), a, None);
+    let key = unique_key("net-types");
+    let _tx = pubs.publisher::<Vector3>(&key).expect("publisher");
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    loop {
+        // A fresh transport each time: a process joins a topic once.
+        let subs = Zenoh::from_sessions(b.clone(), b.clone(), None);
+        match subs.subscriber::<Scalar>(&key, InputMode::Latest, None) {
+            Err(TransportError::Backend { source, .. }) => {
+                assert!(source.to_string().contains("rt.Vector3"), "{source}");
+                break;
+            }
+            Err(other) => panic!("unexpected error {other}"),
+            // The publisher's declaration may not have reached the other session yet.
+            Ok(_) if std::time::Instant::now() < deadline => {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            Ok(_) => panic!("a subscriber of another type was accepted"),
+        }
+    }
+}
+
+#[test]
+fn a_restarted_publisher_is_followed() {
+    use crate::message::Scalar;
+    let (a, b) = session_pair();
+    let pubs = Zenoh::from_sessions(a.clone(), a.clone(), None);
+    let subs = Zenoh::from_sessions(b.clone(), b, None);
+    let key = unique_key("restart");
+    let mut rx = subs
+        .subscriber::<Scalar>(&key, InputMode::Queue(64), None)
+        .expect("subscriber");
+    wait_until_routed(&a, &key);
+    for round in 0..2 {
+        let mut tx = pubs.publisher::<Scalar>(&key).expect("publisher");
+        for n in 1..=5u64 {
+            let mut m = Scalar::default();
+            m.header.seq = n + 10 * round;
+            tx.send(&m).expect("send");
+        }
+        for n in 1..=5u64 {
+            let got = recv_within(rx.as_mut()).map(|m| m.header.seq);
+            assert_eq!(got, Some(n + 10 * round), "round {round}");
+        }
+    }
+    assert_eq!(rx.dropped(), 0);
+}
