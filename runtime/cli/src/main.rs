@@ -3,8 +3,11 @@
 //! Errors from the library arrive as typed errors and are printed here, at the edge, with
 //! `anyhow`; a topology's diagnostics are printed one per line as `file:line:col: message`.
 
+mod certs;
+mod hosts;
 mod kinds;
 mod lockstep;
+mod logging;
 mod messages;
 mod plot;
 mod summary;
@@ -39,6 +42,8 @@ enum Command {
     Check {
         /// The topology file.
         file: PathBuf,
+        #[command(flatten)]
+        place: hosts::PlaceArgs,
     },
     /// Start a topology.
     Up {
@@ -63,6 +68,8 @@ enum Command {
         /// default). With several nodes, each writes FILE with its node's name before `.mcap`.
         #[arg(long)]
         record: Option<PathBuf>,
+        #[command(flatten)]
+        place: hosts::PlaceArgs,
     },
     /// Run one node of a topology in this process (`runtime up` starts these itself).
     Node {
@@ -87,6 +94,8 @@ enum Command {
         /// Record this node's topics to this MCAP file.
         #[arg(long)]
         record: Option<PathBuf>,
+        #[command(flatten)]
+        place: hosts::PlaceArgs,
     },
     /// List the actor kinds, with their ports and parameters.
     Kinds {
@@ -117,6 +126,18 @@ enum Command {
         /// The folder to write into.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Make a certificate authority and a certificate per host (TLS between hosts).
+    Certs {
+        /// The folder to write `ca.pem` and `<host>.pem` / `<host>.key` into.
+        #[arg(long)]
+        out: PathBuf,
+        /// The hosts, comma-separated (default: the hosts of --topology).
+        #[arg(long, value_delimiter = ',')]
+        hosts: Vec<String>,
+        /// Take the hosts, and the addresses of their endpoints, from this topology.
+        #[arg(long)]
+        topology: Option<PathBuf>,
     },
     /// Draw a topology as a graph.
     Graph {
@@ -150,12 +171,7 @@ fn positive_seconds(s: &str) -> Result<f64, String> {
 }
 
 fn main() -> ExitCode {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .init();
+    logging::init();
     match run(Cli::parse()) {
         Ok(code) => code,
         Err(e) => {
@@ -186,10 +202,11 @@ fn load(file: &Path) -> Result<Option<Topology>, anyhow::Error> {
 
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
-        Command::Check { file } => {
-            let Some(t) = load(&file)? else {
+        Command::Check { file, place } => {
+            let Some(mut t) = load(&file)? else {
                 return Ok(ExitCode::FAILURE);
             };
+            place.apply(&mut t)?;
             print!("{}", summary::render(&t));
             println!("ok: {} is valid", file.display());
         }
@@ -201,11 +218,13 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             name,
             one_process,
             record,
+            place,
         } => {
             let Some(mut t) = load(&file)? else {
                 return Ok(ExitCode::FAILURE);
             };
             override_identity(&mut t, seed, name.as_deref())?;
+            place.apply(&mut t)?;
             let interrupt = install_ctrlc()?;
             let record = record.or_else(|| t.record.as_ref().and_then(|r| r.path.clone()));
             if t.nodes.len() > 1 && !one_process {
@@ -214,6 +233,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     seed,
                     name: name.as_deref(),
                     record: record.as_deref(),
+                    place: &place,
                 };
                 return up_nodes(&t, &file, duration, sim, &ids, &interrupt);
             }
@@ -234,14 +254,21 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             name,
             lockstep,
             record,
+            place,
         } => {
             let Some(mut t) = load(&file)? else {
                 return Ok(ExitCode::FAILURE);
             };
             override_identity(&mut t, seed, name.as_deref())?;
+            place.apply(&mut t)?;
             let interrupt = install_ctrlc()?;
             let recorder = start_recording(&t, record.as_deref(), lockstep)?;
-            let code = run_node(&t, &node, duration, lockstep, interrupt, recorder.clone());
+            let run = NodeRun {
+                duration,
+                lockstep,
+                certs: place.certs.clone(),
+            };
+            let code = run_node(&t, &node, &run, interrupt, recorder.clone());
             finish_recording(recorder, record.as_deref())?;
             return code;
         }
@@ -302,6 +329,28 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 ..Default::default()
             };
             println!("{}", exec::sim::run(&t, &registry, &options)?);
+        }
+        Command::Certs {
+            out,
+            hosts,
+            topology,
+        } => {
+            let mut list: Vec<(String, Vec<String>)> =
+                hosts.into_iter().map(|h| (h, Vec::new())).collect();
+            if let Some(file) = topology {
+                let Some(t) = load(&file)? else {
+                    return Ok(ExitCode::FAILURE);
+                };
+                for h in &t.hosts {
+                    let names = h
+                        .listen
+                        .iter()
+                        .filter_map(|e| certs::endpoint_address(e))
+                        .collect();
+                    list.push((h.name.clone(), names));
+                }
+            }
+            certs::make(&out, &list)?;
         }
         Command::Graph { file, format } => {
             let Some(t) = load(&file)? else {
@@ -423,6 +472,7 @@ struct Identity<'a> {
     seed: Option<u64>,
     name: Option<&'a str>,
     record: Option<&'a Path>,
+    place: &'a hosts::PlaceArgs,
 }
 
 /// Starts a recorder if `path` is given, for the topics the topology's `record:` names.
@@ -481,6 +531,10 @@ fn up_nodes(
     if let Some(name) = ids.name {
         args.extend(["--name".to_owned(), name.to_owned()]);
     }
+    args.extend(ids.place.forward());
+    let whole = t;
+    let local = ids.place.local_nodes(t)?;
+    let t = &local;
     let mut launch = supervisor::Launch {
         exe: supervisor::current_exe()?,
         file: file.to_owned(),
@@ -503,6 +557,13 @@ fn up_nodes(
             t.seed,
             t.nodes.len()
         );
+        if local.nodes.len() < whole.nodes.len() {
+            anyhow::bail!(
+                "`{}` runs on simulated time with nodes on several hosts; deterministic runs \
+                 across hosts are not built yet (use --one-process, or place every node on one host)",
+                t.name
+            );
+        }
         let outcome = lockstep::run(t, &launch, duration, interrupt)?;
         println!(
             "run ended after {:.3} s ({:?}) in {} lockstep rounds",
@@ -544,14 +605,21 @@ fn up_nodes(
     })
 }
 
+/// How `runtime node` runs its node.
+struct NodeRun {
+    duration: Option<f64>,
+    lockstep: bool,
+    certs: Option<PathBuf>,
+}
+
 fn run_node(
     t: &Topology,
     node: &str,
-    duration: Option<f64>,
-    lockstep: bool,
+    run: &NodeRun,
     interrupt: Arc<AtomicBool>,
     recorder: Option<Arc<runtime_core::record::Recorder>>,
 ) -> anyhow::Result<ExitCode> {
+    let (duration, lockstep) = (run.duration, run.lockstep);
     if !t.nodes.iter().any(|n| n.name == node) {
         let names: Vec<&str> = t.nodes.iter().map(|n| n.name.as_str()).collect();
         anyhow::bail!(
@@ -583,6 +651,7 @@ fn run_node(
             })
         }),
         replay: None,
+        certificates: run.certs.clone(),
     };
     if lockstep {
         let stdin = std::io::stdin().lock();

@@ -56,5 +56,41 @@ pub fn render(t: &Topology) -> String {
             l.type_name, l.carrier
         );
     }
+    let zenoh: Vec<String> = t
+        .nodes
+        .iter()
+        .filter_map(|n| {
+            let c = runtime_core::exec::hosts::session_config(t, &n.name, None)?;
+            let listen = if c.listen.is_empty() {
+                "-".to_owned()
+            } else {
+                c.listen.join(" ")
+            };
+            let connect = if c.connect.is_empty() {
+                "-".to_owned()
+            } else {
+                c.connect.join(" ")
+            };
+            let tls = if c.tls.is_some() {
+                "TLS, access control"
+            } else {
+                "no TLS"
+            };
+            Some(format!(
+                "  {:<12} listen {listen}; connect {connect} ({tls})",
+                n.name
+            ))
+        })
+        .collect();
+    if !zenoh.is_empty() {
+        let _ = writeln!(
+            s,
+            "
+zenoh (links between hosts):"
+        );
+        for line in zenoh {
+            let _ = writeln!(s, "{line}");
+        }
+    }
     s
 }

@@ -9,6 +9,7 @@
 //! event-driven, a wake handle on its `on:` inputs. Both survive a failing actor: a tick that
 //! returns an error is logged and counted; a tick that panics disables that actor only.
 
+pub mod hosts;
 pub mod lockstep;
 pub mod placement;
 pub mod replay;
@@ -45,6 +46,8 @@ pub struct RunOptions {
     pub on_ready: Option<Arc<dyn Fn() + Send + Sync>>,
     /// Actors replaced by recorded publications.
     pub replay: Option<Arc<replay::Replay>>,
+    /// Certificate folder for links between hosts, instead of the one the file names.
+    pub certificates: Option<std::path::PathBuf>,
 }
 
 impl RunOptions {

@@ -3,17 +3,19 @@
 //! A topology with one node runs whole in one process on the in-process transport. With
 //! several nodes, each process (`runtime node FILE --node NAME`) builds only its own actors;
 //! every topic with an end in another node of the host goes over iceoryx2, sized by a
-//! [`TopicPlan`] that every process derives identically from the file.
+//! [`TopicPlan`] that every process derives identically from the file, and every topic with an
+//! end on another host goes over zenoh (see [`super::hosts`]).
 
 use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
 
-use super::{RunError, Taps};
+use super::{RunError, RunOptions, Taps, hosts};
 use crate::registry::Registry;
 use crate::topology::{Carrier, Topology};
-use crate::transport::fabric::Fabric;
+use crate::transport::fabric::{Fabric, ZenohRoutes};
 use crate::transport::inproc::InProcess;
 use crate::transport::shm::{Iceoryx2, TopicPlan, WakeMode};
+use crate::transport::zenoh::Zenoh;
 use crate::transport::{InputMode, Tap, TopicKey};
 
 /// The topics of `topology` that cross process boundaries, with their sizes.
@@ -22,7 +24,7 @@ pub fn shared_topics(topology: &Topology, registry: &Registry) -> HashMap<TopicK
     let crossing: HashSet<(&str, &str)> = topology
         .links
         .iter()
-        .filter(|l| l.carrier != Carrier::InProcess)
+        .filter(|l| l.carrier == Carrier::Iceoryx2)
         .map(|l| (l.from_actor.as_str(), l.from_port.as_str()))
         .collect();
     for link in &topology.links {
@@ -57,6 +59,7 @@ pub fn fabric(
     node: Option<&str>,
     taps: Vec<Arc<dyn Tap>>,
     wake_mode: WakeMode,
+    options: &RunOptions,
 ) -> Result<Fabric, RunError> {
     let tap: Option<Arc<dyn Tap>> = (!taps.is_empty()).then(|| Arc::new(Taps(taps)) as _);
     let local = match &tap {
@@ -69,17 +72,6 @@ pub fn fabric(
     if !topology.nodes.iter().any(|n| n.name == node) {
         return Err(RunError::UnknownNode(node.to_owned()));
     }
-    let mine = |actor: &str| topology.actor(actor).is_some_and(|a| a.node == node);
-    if let Some(l) = topology
-        .links
-        .iter()
-        .find(|l| l.carrier == Carrier::Zenoh && (mine(&l.from_actor) || mine(&l.to_actor)))
-    {
-        return Err(RunError::Transport(format!(
-            "link {}.{} -> {}.{} crosses hosts, and this build has no zenoh transport yet",
-            l.from_actor, l.from_port, l.to_actor, l.to_port
-        )));
-    }
     let plans = shared_topics(topology, registry);
     let mut builder = Iceoryx2::builder(&format!("{}.{node}", topology.name))
         .plans(plans.clone())
@@ -90,5 +82,77 @@ pub fn fabric(
     let shm = builder
         .build()
         .map_err(|e| RunError::Transport(e.to_string()))?;
-    Ok(Fabric::with_shm(local, shm, plans.into_keys().collect()))
+    let fabric = Fabric::with_shm(local, shm, plans.into_keys().collect());
+    let Some(config) = hosts::session_config(topology, node, options.certificates.as_deref())
+    else {
+        return Ok(fabric);
+    };
+    if wake_mode == WakeMode::Polled {
+        return Err(RunError::Transport(format!(
+            "node `{node}` exchanges messages with another host, and deterministic (`clock: sim`) \
+             runs across hosts are not built yet; run it on the wall clock or on one host"
+        )));
+    }
+    if crate::topology::hosts::runs_insecure(topology) {
+        tracing::warn!(
+            "links between hosts run WITHOUT TLS (`insecure: true`): anyone on the network can \
+             read and inject messages"
+        );
+    }
+    let routes = zenoh_routes(topology, registry, node, &config)?;
+    Ok(fabric.with_zenoh(routes))
+}
+
+/// Opens node `node`'s zenoh session and lists what it sends to and reads from other hosts.
+fn zenoh_routes(
+    topology: &Topology,
+    registry: &Registry,
+    node: &str,
+    config: &crate::transport::zenoh_config::SessionConfig,
+) -> Result<ZenohRoutes, RunError> {
+    let failed = |e: String| RunError::Transport(format!("node `{node}`: {e}"));
+    let zconfig = config.build().map_err(failed)?;
+    let node_of = |actor: &str| topology.actor(actor).map(|a| a.node.as_str());
+    let (mut export, mut import) = (HashSet::new(), HashSet::new());
+    let mut modes: HashMap<TopicKey, bool> = HashMap::new();
+    for l in topology
+        .links
+        .iter()
+        .filter(|l| l.carrier == Carrier::Zenoh)
+    {
+        let key = TopicKey::new(&topology.name, &l.from_actor, &l.from_port);
+        if node_of(&l.from_actor) == Some(node) {
+            export.insert(key.clone());
+        }
+        if node_of(&l.to_actor) == Some(node) {
+            import.insert(key.clone());
+        }
+        let latest = topology
+            .actor(&l.to_actor)
+            .and_then(|a| registry.get(&a.kind))
+            .and_then(|k| k.ports.iter().find(|p| p.name == l.to_port))
+            .is_some_and(|p| p.mode == InputMode::Latest);
+        *modes.entry(key).or_insert(true) &= latest;
+    }
+    let droppable = modes.into_iter().filter(|(_, l)| *l).map(|(k, _)| k);
+    let zenoh = Zenoh::open(zconfig)
+        .map_err(|e| failed(format!("{e}: {}", error_chain(&e))))?
+        .droppable(droppable);
+    let presence = hosts::Presence::declare(zenoh.session(), topology, node).map_err(failed)?;
+    Ok(ZenohRoutes {
+        zenoh,
+        export,
+        import,
+        keep: Some(Box::new(presence)),
+    })
+}
+
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut out = Vec::new();
+    let mut source = e.source();
+    while let Some(s) = source {
+        out.push(s.to_string());
+        source = s.source();
+    }
+    out.join(": ")
 }

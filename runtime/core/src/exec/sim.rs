@@ -91,7 +91,7 @@ impl SimCore {
         let mut taps: Vec<Arc<dyn Tap>> = vec![digest.clone()];
         taps.extend(options.taps.iter().cloned());
         let node = options.node.as_deref();
-        let transport = placement::fabric(topology, registry, node, taps, wake_mode)?;
+        let transport = placement::fabric(topology, registry, node, taps, wake_mode, options)?;
         let clock = Clock::sim();
         let control = Arc::new(RunControl::default());
         let woken = Arc::new(Woken::default());

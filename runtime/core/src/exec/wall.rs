@@ -77,6 +77,7 @@ pub fn run(
         node,
         options.taps.clone(),
         WakeMode::Threads,
+        options,
     )?;
     let clock = Clock::wall();
     let control = Arc::new(RunControl::default());

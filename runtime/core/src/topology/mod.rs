@@ -12,6 +12,7 @@
 //! errors at once.
 
 pub mod de;
+pub mod hosts;
 pub mod schema;
 pub mod validate;
 pub mod yaml;
@@ -21,6 +22,7 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+pub use hosts::SecuritySpec;
 pub use schema::{ClockMode, ExecClass, HostMode, RestartPolicy};
 pub use yaml::{Node, Pos};
 
@@ -50,6 +52,10 @@ pub struct Topology {
     pub links: Vec<Link>,
     /// What to record (`record:`), if anything.
     pub record: Option<RecordSpec>,
+    /// How links between hosts are protected (`security:`), if at all.
+    pub security: Option<SecuritySpec>,
+    /// Whether links between hosts may run without TLS (`insecure: true`).
+    pub insecure: bool,
     /// The file it came from.
     pub file: PathBuf,
 }

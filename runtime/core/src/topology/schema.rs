@@ -30,6 +30,21 @@ pub(crate) struct Doc {
     pub connections: Vec<Spanned<String>>,
     #[serde(default)]
     pub record: Option<RecordDecl>,
+    #[serde(default)]
+    pub security: Option<Spanned<SecurityDecl>>,
+    #[serde(default)]
+    pub insecure: Option<Spanned<bool>>,
+}
+
+/// How links between hosts are protected.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct SecurityDecl {
+    /// Folder with `ca.pem`, `<host>.pem` and `<host>.key`.
+    pub certificates: Spanned<String>,
+    /// `actor.port` -> the hosts that may publish it.
+    #[serde(default)]
+    pub publishers: Named<Vec<Spanned<String>>>,
 }
 
 /// What to record, and where.

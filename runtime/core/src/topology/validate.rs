@@ -8,7 +8,8 @@ use super::de::{Spanned, from_node};
 use super::schema::{ActorDecl, Doc, ExecClass};
 use super::yaml::{self, Node, Pos, Value};
 use super::{
-    ActorSpec, Carrier, Diagnostic, HostSpec, Link, NodeSpec, RecordSpec, Topology, Trigger,
+    ActorSpec, Carrier, Diagnostic, HostSpec, Link, NodeSpec, RecordSpec, SecuritySpec, Topology,
+    Trigger, hosts,
 };
 use crate::port::Direction;
 use crate::registry::{ParamsError, Registry, nearest};
@@ -109,28 +110,6 @@ pub(crate) fn check(
             .cloned()
             .unwrap_or_else(|| DEFAULT_NODE.to_owned());
     }
-    let host_of_node: HashMap<&str, &str> = nodes
-        .iter()
-        .map(|n| (n.name.as_str(), n.host.as_str()))
-        .collect();
-    let node_of: HashMap<&str, &str> = actors
-        .iter()
-        .map(|a| (a.name.as_str(), a.node.as_str()))
-        .collect();
-    let links = links
-        .into_iter()
-        .map(|mut l| {
-            let (from, to) = (node_of[l.from_actor.as_str()], node_of[l.to_actor.as_str()]);
-            l.carrier = if from == to {
-                Carrier::InProcess
-            } else if host_of_node.get(from) == host_of_node.get(to) {
-                Carrier::Iceoryx2
-            } else {
-                Carrier::Zenoh
-            };
-            l
-        })
-        .collect();
     // Layer 5: parameters.
     for a in &actors {
         let Some(kind) = registry.get(&a.kind) else {
@@ -185,8 +164,11 @@ pub(crate) fn check(
         .duration_s
         .as_ref()
         .map(|s| Duration::from_secs_f64(s.value));
-    Ok(Topology {
+    let security = security(&doc, &actors, registry, &mut d);
+    let mut topology = Topology {
         record,
+        security,
+        insecure: doc.insecure.as_ref().is_some_and(|i| i.value),
         name: doc.name.value.clone(),
         seed: doc.seed.map_or(0, |s| s.value),
         clock: doc.clock.map_or_else(Default::default, |c| c.value),
@@ -196,6 +178,66 @@ pub(crate) fn check(
         actors,
         links,
         file: file.to_owned(),
+    };
+    hosts::assign_carriers(&mut topology);
+    let at = doc
+        .insecure
+        .as_ref()
+        .map(|i| i.pos)
+        .or(doc.security.as_ref().map(|s| s.pos))
+        .or(doc.hosts.0.first().map(|(n, _)| n.pos))
+        .unwrap_or_default();
+    for problem in hosts::crossing_problems(&topology) {
+        d.push(at, problem);
+    }
+    d.layer_done()?;
+    Ok(topology)
+}
+
+/// Reads the `security:` section: known hosts, outputs that exist.
+fn security(
+    doc: &Doc,
+    actors: &[ActorSpec],
+    registry: &Registry,
+    d: &mut Diags<'_>,
+) -> Option<SecuritySpec> {
+    let sec = &doc.security.as_ref()?.value;
+    let hosts: Vec<&str> = doc.hosts.0.iter().map(|(n, _)| n.value.as_str()).collect();
+    let mut publishers = Vec::new();
+    for (topic, allowed) in &sec.publishers.0 {
+        let output = topic.value.split_once('.').and_then(|(actor, port)| {
+            let kind = &actors.iter().find(|a| a.name == actor)?.kind;
+            registry
+                .get(kind)?
+                .ports
+                .iter()
+                .find(|p| p.name == port && p.direction == Direction::Out)
+        });
+        if output.is_none() {
+            d.push(
+                topic.pos,
+                format!(
+                    "`security.publishers` topic `{}` is not an output of an actor (expected `actor.port`)",
+                    topic.value
+                ),
+            );
+        }
+        for h in allowed {
+            if !hosts.contains(&h.value.as_str()) {
+                let hint = nearest(&h.value, hosts.iter().copied())
+                    .map(|n| format!("; did you mean `{n}`?"))
+                    .unwrap_or_default();
+                d.push(h.pos, format!("unknown host `{}`{hint}", h.value));
+            }
+        }
+        publishers.push((
+            topic.value.clone(),
+            allowed.iter().map(|h| h.value.clone()).collect(),
+        ));
+    }
+    Some(SecuritySpec {
+        certificates: PathBuf::from(&sec.certificates.value),
+        publishers,
     })
 }
 
