@@ -111,6 +111,18 @@ fn zenoh_routes(
     config: &crate::transport::zenoh_config::SessionConfig,
 ) -> Result<ZenohRoutes, RunError> {
     let failed = |e: String| RunError::Transport(format!("node `{node}`: {e}"));
+    if let Some(tls) = &config.tls {
+        for file in [&tls.ca, &tls.cert, &tls.key] {
+            if !file.is_file() {
+                return Err(failed(format!(
+                    "certificate file {} is missing: make the certificates with `runtime certs \
+                     --out DIR --topology FILE` and name DIR under `security.certificates` or \
+                     with --certs",
+                    file.display()
+                )));
+            }
+        }
+    }
     let zconfig = config.build().map_err(failed)?;
     let node_of = |actor: &str| topology.actor(actor).map(|a| a.node.as_str());
     let (mut export, mut import) = (HashSet::new(), HashSet::new());

@@ -91,6 +91,7 @@ pub fn crossing_problems(topology: &Topology) -> Vec<String> {
             problems.push(format!(
                 "hosts `{a}` and `{b}` exchange messages but neither lists `listen:` endpoints"
             ));
+            continue;
         }
         let endpoints: Vec<&String> = ha
             .listen

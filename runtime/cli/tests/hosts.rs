@@ -1,0 +1,262 @@
+//! Topologies over two hosts, each host a network namespace joined to the other by a veth
+//! pair (`deploy/lab.sh`): zenoh over TLS with mutual authentication, access control, and
+//! hosts that must not get in. These tests need root (CI runs as root) and never skip.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::mpsc::{Receiver, channel};
+use std::time::{Duration, Instant};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn lab_script(args: &[&str]) {
+    let out = Command::new("bash")
+        .arg(root().join("deploy/lab.sh"))
+        .args(args)
+        .output()
+        .expect("run deploy/lab.sh");
+    assert!(
+        out.status.success(),
+        "deploy/lab.sh {args:?} failed (these tests need root and iproute2):\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Two network namespaces `<name>-a` (robot, `<subnet>.1`) and `<name>-b` (`<subnet>.2`),
+/// removed on drop.
+struct Lab {
+    name: String,
+    subnet: String,
+    dir: PathBuf,
+}
+
+impl Lab {
+    fn new() -> Self {
+        static N: AtomicU32 = AtomicU32::new(0);
+        let n = N.fetch_add(1, Ordering::Relaxed);
+        let pid = std::process::id();
+        let name = format!("rt{:05}{n}", pid % 100_000);
+        let subnet = format!("10.{}.{}", 200 + n, pid % 250);
+        let dir = std::env::temp_dir().join(format!("{name}-lab"));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("lab folder");
+        lab_script(&["destroy", &name]);
+        lab_script(&["create", &name, &subnet]);
+        Self { name, subnet, dir }
+    }
+
+    fn ns(&self, side: char) -> String {
+        format!("{}-{side}", self.name)
+    }
+
+    /// The lab's copy of `topology/mass_spring_lab.yaml` at its addresses, plus `extra` hosts
+    /// (YAML lines under `hosts:`).
+    fn topology(&self, extra: &str) -> PathBuf {
+        let text = std::fs::read_to_string(root().join("topology/mass_spring_lab.yaml"))
+            .expect("topology")
+            .replace("10.77.0.", &format!("{}.", self.subnet))
+            .replace("name: mass_spring_lab", &format!("name: {}", self.name))
+            .replace("duration_s: 20", "duration_s: 8")
+            .replace("  lab:   { listen:", &format!("{extra}  lab:   {{ listen:"));
+        let path = self.dir.join("topology.yaml");
+        std::fs::write(&path, text).expect("write topology");
+        path
+    }
+
+    fn certs(&self, topology: &Path, folder: &str) -> PathBuf {
+        let out = self.dir.join(folder);
+        let status = Command::new(env!("CARGO_BIN_EXE_runtime"))
+            .args(["certs", "--out"])
+            .arg(&out)
+            .arg("--topology")
+            .arg(topology)
+            .stdout(Stdio::null())
+            .status()
+            .expect("runtime certs");
+        assert!(status.success());
+        out
+    }
+
+    /// `runtime up FILE --host HOST --certs CERTS ARGS` inside namespace `side`.
+    fn up(&self, side: char, file: &Path, host: &str, certs: &Path, args: &[&str]) -> Run {
+        let mut child = Command::new("ip")
+            .args([
+                "netns",
+                "exec",
+                &self.ns(side),
+                env!("CARGO_BIN_EXE_runtime"),
+                "up",
+            ])
+            .arg(file)
+            .args(["--host", host, "--certs"])
+            .arg(certs)
+            .args(args)
+            .current_dir(&self.dir)
+            .env("NO_COLOR", "1")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start runtime up");
+        let (tx, rx) = channel();
+        for stream in [
+            Box::new(child.stdout.take().expect("stdout")) as Box<dyn std::io::Read + Send>,
+            Box::new(child.stderr.take().expect("stderr")),
+        ] {
+            let tx = tx.clone();
+            std::thread::spawn(move || {
+                for line in BufReader::new(stream).lines().map_while(Result::ok) {
+                    let _ = tx.send(line);
+                }
+            });
+        }
+        Run {
+            child,
+            rx,
+            seen: Vec::new(),
+        }
+    }
+}
+
+impl Drop for Lab {
+    fn drop(&mut self) {
+        lab_script(&["destroy", &self.name]);
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+struct Run {
+    child: Child,
+    rx: Receiver<String>,
+    seen: Vec<String>,
+}
+
+impl Run {
+    /// Waits for the run to end and returns whether it succeeded, keeping every line.
+    fn finish(&mut self) -> bool {
+        let deadline = Instant::now() + Duration::from_secs(90);
+        let status = loop {
+            while let Ok(line) = self.rx.try_recv() {
+                self.seen.push(line);
+            }
+            if let Some(status) = self.child.try_wait().expect("wait") {
+                break status;
+            }
+            if Instant::now() > deadline {
+                let _ = self.child.kill();
+                panic!("the run never ended:\n{}", self.seen.join("\n"));
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        };
+        std::thread::sleep(Duration::from_millis(200));
+        while let Ok(line) = self.rx.try_recv() {
+            self.seen.push(line);
+        }
+        status.success()
+    }
+
+    fn saw(&self, needle: &str) -> bool {
+        self.seen.iter().any(|l| l.contains(needle))
+    }
+
+    fn log(&self) -> String {
+        self.seen.join("\n")
+    }
+}
+
+/// The number `N` in the monitor's `... over N samples` lines.
+fn samples(run: &Run) -> Vec<u64> {
+    run.seen
+        .iter()
+        .filter_map(|l| {
+            let rest = l.split(" over ").nth(1)?;
+            rest.strip_suffix(" samples")?.parse().ok()
+        })
+        .collect()
+}
+
+#[test]
+fn two_hosts_exchange_messages_over_mutual_tls() {
+    let lab = Lab::new();
+    let file = lab.topology("");
+    let certs = lab.certs(&file, "certs");
+    let mut far = lab.up('b', &file, "lab", &certs, &[]);
+    let mut robot = lab.up('a', &file, "robot", &certs, &[]);
+    assert!(robot.finish(), "robot host failed:\n{}", robot.log());
+    assert!(far.finish(), "lab host failed:\n{}", far.log());
+    for node in ["setpoint", "monitor"] {
+        let joined = format!("remote node `{node}` on host `lab` connected");
+        assert!(robot.saw(&joined), "{joined}:\n{}", robot.log());
+    }
+    // The monitor on the lab host measured the robot's sensor across the link.
+    let counts = samples(&far);
+    assert_eq!(counts.len(), 2, "two episodes:\n{}", far.log());
+    assert!(
+        counts.iter().all(|&n| n > 1000),
+        "measurements crossed: {counts:?}"
+    );
+    assert!(!robot.saw("refused by access control"), "{}", robot.log());
+}
+
+#[test]
+fn a_host_with_a_certificate_from_another_authority_cannot_join() {
+    let lab = Lab::new();
+    let file = lab.topology("");
+    let certs = lab.certs(&file, "certs");
+    let strangers = lab.certs(&file, "other-ca");
+    let mut far = lab.up('b', &file, "lab", &strangers, &["--duration", "5"]);
+    let mut robot = lab.up('a', &file, "robot", &certs, &["--duration", "5"]);
+    assert!(robot.finish(), "robot host failed:\n{}", robot.log());
+    far.finish();
+    assert!(
+        !robot.saw("connected"),
+        "a host with a foreign certificate got in:\n{}",
+        robot.log()
+    );
+    assert!(
+        !far.saw("connected"),
+        "the foreign host saw the robot:\n{}",
+        far.log()
+    );
+    let counts = samples(&far);
+    assert!(
+        !counts.is_empty() && counts.iter().all(|&n| n == 0),
+        "the monitor ran, and no measurement reached the foreign host:\n{}",
+        far.log()
+    );
+}
+
+#[test]
+fn a_host_that_may_not_publish_a_topic_is_refused_and_logged() {
+    let lab = Lab::new();
+    let intruder = format!(
+        "  intruder: {{ listen: [\"tls/{}.2:7457\"] }}\n",
+        lab.subnet
+    );
+    let file = lab.topology(&intruder);
+    let certs = lab.certs(&file, "certs");
+    // The setpoint generator runs on `intruder`, a host with a valid certificate that the
+    // file does not allow to publish setpoints.
+    let place = ["--place", "setpoint=intruder", "--duration", "5"];
+    let mut other = lab.up('b', &file, "intruder", &certs, &place);
+    let mut far = lab.up('b', &file, "lab", &certs, &place);
+    let mut robot = lab.up('a', &file, "robot", &certs, &place);
+    assert!(robot.finish(), "robot host failed:\n{}", robot.log());
+    far.finish();
+    other.finish();
+    assert!(
+        robot.saw("remote node `setpoint` on host `intruder` connected"),
+        "the intruder is a valid host and may join:\n{}",
+        robot.log()
+    );
+    assert!(
+        robot.saw("refused by access control")
+            && robot.saw("CertCommonName(intruder)")
+            && robot.saw("Put (ingress)"),
+        "the intruder's setpoints must be refused and logged:\n{}",
+        robot.log()
+    );
+}
