@@ -557,14 +557,27 @@ fn up_nodes(
             t.seed,
             t.nodes.len()
         );
-        if local.nodes.len() < whole.nodes.len() {
-            anyhow::bail!(
-                "`{}` runs on simulated time with nodes on several hosts; deterministic runs \
-                 across hosts are not built yet (use --one-process, or place every node on one host)",
-                t.name
+        let host = local.nodes[0].host.clone();
+        if host != exec::hosts::coordinator_host(whole) {
+            // Another host coordinates: run this host's nodes, driven from there over zenoh.
+            launch.args.push("--lockstep".to_owned());
+            tracing::info!(
+                "`{}` runs in lockstep, coordinated from host `{}`: starting this host's nodes",
+                t.name,
+                exec::hosts::coordinator_host(whole)
             );
+            let outcome = supervisor::run(t, &launch, interrupt)?;
+            return Ok(if outcome.success {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            });
         }
-        let outcome = lockstep::run(t, &launch, duration, interrupt)?;
+        let place = lockstep::Coordination {
+            host: &host,
+            certs: ids.place.certs.as_deref(),
+        };
+        let outcome = lockstep::run(whole, &launch, duration, interrupt, &place)?;
         println!(
             "run ended after {:.3} s ({:?}) in {} lockstep rounds",
             outcome.elapsed.as_secs_f64(),
@@ -654,24 +667,49 @@ fn run_node(
         certificates: run.certs.clone(),
     };
     if lockstep {
-        let stdin = std::io::stdin().lock();
-        let mut report =
-            exec::lockstep::run_node(t, &registry, &options, stdin, std::io::stdout())?;
+        let host = runtime_core::topology::hosts::host_of(t, node).unwrap_or_default();
+        let remote = host != exec::hosts::coordinator_host(t);
+        let mut report = if remote {
+            exec::lockstep::run_node(t, &registry, &options, |z| {
+                let z = z.ok_or_else(|| {
+                    exec::RunError::Transport(format!(
+                        "node `{node}` is on another host than the lockstep coordinator but \
+                         exchanges no messages with it, so it cannot be reached"
+                    ))
+                })?;
+                let (commands, replies) =
+                    exec::lockstep_remote::node_end(z.session(), &t.name, node)
+                        .map_err(exec::RunError::Transport)?;
+                // For this host's supervisor: the node is built and waits for the coordinator.
+                println!("@ready");
+                Ok((std::io::BufReader::new(commands), replies))
+            })?
+        } else {
+            exec::lockstep::run_node(t, &registry, &options, |_| {
+                Ok((std::io::stdin().lock(), std::io::stdout()))
+            })?
+        };
         // The coordinator prints the run's digest, over every node's.
         report.digest = None;
         println!("{report}");
+        if remote {
+            println!("@stopped {}", stop_name(report.stop));
+        }
         return Ok(ExitCode::SUCCESS);
     }
     let report = exec::wall::run(t, &registry, &options)?;
     println!("{report}");
-    let reason = match report.stop {
+    println!("@stopped {}", stop_name(report.stop));
+    Ok(ExitCode::SUCCESS)
+}
+
+fn stop_name(stop: exec::StopReason) -> &'static str {
+    match stop {
         exec::StopReason::Duration => "duration",
         exec::StopReason::Requested => "requested",
         exec::StopReason::Interrupted => "interrupted",
         exec::StopReason::Idle => "idle",
-    };
-    println!("@stopped {reason}");
-    Ok(ExitCode::SUCCESS)
+    }
 }
 
 fn up(

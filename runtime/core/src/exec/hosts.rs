@@ -125,6 +125,37 @@ pub fn session_config(
     Some(config)
 }
 
+/// The host whose `runtime up` coordinates a deterministic run: that of the first node.
+pub fn coordinator_host(topology: &Topology) -> &str {
+    topology.nodes.first().map_or("", |n| n.host.as_str())
+}
+
+/// The session of the lockstep coordinator on `host`: it connects to every node of the other
+/// hosts.
+pub fn coordinator_config(
+    topology: &Topology,
+    host: &str,
+    certificates: Option<&Path>,
+) -> SessionConfig {
+    let connect = topology
+        .nodes
+        .iter()
+        .filter(|n| n.host != host)
+        .flat_map(|n| listen_endpoints(topology, &n.name))
+        .collect();
+    let mut config = SessionConfig::peer(Vec::new(), connect);
+    if let Some(sec) = &topology.security {
+        let dir = certificates.unwrap_or(&sec.certificates);
+        config.tls = Some(TlsFiles {
+            ca: dir.join("ca.pem"),
+            cert: dir.join(format!("{host}.pem")),
+            key: dir.join(format!("{host}.key")),
+        });
+        config.access_control = Some(access_control(topology));
+    }
+    config
+}
+
 /// zenoh access control for `topology`: only its hosts' certificates may take part, and each
 /// topic under `security.publishers` is accepted only from the hosts listed for it.
 pub fn access_control(topology: &Topology) -> Value {
@@ -150,6 +181,8 @@ pub fn access_control(topology: &Topology) -> Value {
             format!("rt/{name}/**"),
             format!("rt/{name}/*/*/@pub/*"),
             format!("rt/{name}/@node/*"),
+            format!("rt/{name}/@lockstep/**"),
+            format!("rt/{name}/@coordinator"),
         ],
     })];
     let subjects: Vec<Value> = hosts

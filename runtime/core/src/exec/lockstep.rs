@@ -30,16 +30,31 @@
 //! | both | `@metric NAME VALUE` | a metric recorded in another process (before a command or `@next`) |
 //! | coordinator | `@end REASON T` | run the stop hooks; the run ended at `T` |
 //! | node | `@done DIGEST MESSAGES` | final digest and message count |
+//! | node | `@zsent KEY=N …` | samples published so far on these zenoh topics (before `@next`) |
+//! | coordinator | `@await N` | first wait until the topics from other hosts brought `N` samples |
+//!
+//! Nodes on other hosts get their commands over zenoh (see [`super::lockstep_remote`]).
+//! Delivery there is asynchronous, so the coordinator adds a barrier: from the `@zsent`
+//! counts it knows how many samples each node's imported topics carry, and sends `@await`
+//! before a node's next command; the node waits for them and fires their wake-ups in a fixed
+//! order. Before it reports ready, a node waits until its publishers see their subscribers on
+//! the other hosts, so no first message is lost. The run stays bit-for-bit what it is on one
+//! host.
 
 use std::io::{BufRead, Write};
 use std::sync::atomic::{AtomicBool, Ordering};
+
+use std::collections::HashMap;
+use std::time::Duration;
 
 use super::sim::SimCore;
 use super::{RunError, RunOptions, RunReport, StopReason};
 use crate::clock::Time;
 use crate::registry::Registry;
-use crate::topology::Topology;
+use crate::topology::{Carrier, Topology};
+use crate::transport::TopicKey;
 use crate::transport::shm::WakeMode;
+use crate::transport::zenoh::{Zenoh, key_expr};
 
 /// A protocol failure: a node died, or a line made no sense.
 #[derive(Debug, thiserror::Error)]
@@ -58,6 +73,30 @@ pub enum LockstepError {
     /// Reading or writing failed.
     #[error("{0}")]
     Io(#[from] std::io::Error),
+}
+
+/// How long a node waits for its first subscribers on other hosts.
+pub const ROUTE_TIMEOUT: Duration = Duration::from_secs(300);
+/// How long a node waits for samples from other hosts it was told to expect.
+pub const AWAIT_TIMEOUT: Duration = Duration::from_secs(120);
+
+/// Per node (in the order of `nodes`), the zenoh keys of the topics it reads from other hosts.
+pub fn imports(topology: &Topology, nodes: &[&str]) -> Vec<Vec<String>> {
+    let node_of = |actor: &str| topology.actor(actor).map(|a| a.node.as_str());
+    nodes
+        .iter()
+        .map(|n| {
+            let mut keys: Vec<String> = topology
+                .links
+                .iter()
+                .filter(|l| l.carrier == Carrier::Zenoh && node_of(&l.to_actor) == Some(n))
+                .map(|l| key_expr(&TopicKey::new(&topology.name, &l.from_actor, &l.from_port)))
+                .collect();
+            keys.sort();
+            keys.dedup();
+            keys
+        })
+        .collect()
 }
 
 fn reason_name(r: StopReason) -> &'static str {
@@ -91,26 +130,31 @@ fn state_line(core: &SimCore, sent: u64) -> String {
     )
 }
 
-/// Runs node `options.node` of `topology` under a coordinator that speaks the protocol on
-/// `commands` / `replies`. Returns the node's report when the coordinator ends the run (or
+/// Runs node `options.node` of `topology` under a coordinator that speaks the protocol on the
+/// commands / replies `channel` opens (given the node's zenoh transport, if it has one). Returns the node's report when the coordinator ends the run (or
 /// hangs up).
-pub fn run_node(
+pub fn run_node<R: BufRead, W: Write>(
     topology: &Topology,
     registry: &Registry,
     options: &RunOptions,
-    commands: impl BufRead,
-    mut replies: impl Write,
+    channel: impl FnOnce(Option<&Zenoh>) -> Result<(R, W), RunError>,
 ) -> Result<RunReport, RunError> {
     let (mut core, fabric) = SimCore::new(topology, registry, options, WakeMode::Polled)?;
+    let (commands, mut replies) = channel(fabric.zenoh())?;
     let shm = fabric.shm().cloned();
-    let sent = || shm.as_ref().map_or(0, |s| s.sent());
+    let zenoh = fabric.zenoh().cloned();
+    let sent = || shm.as_ref().map_or(0, |s| s.sent()) + zenoh.as_ref().map_or(0, |z| z.sent());
     let poll = |core: &mut SimCore| {
         if let Some(s) = &shm {
             s.poll_wakes();
         }
+        if let Some(z) = &zenoh {
+            z.poll_wakes();
+        }
         core.collect_wakes();
     };
     let io = |e: std::io::Error| RunError::Os(e);
+    let mut reported: HashMap<TopicKey, u64> = HashMap::new();
     core.control.metrics().enable_journal();
     writeln!(replies, "@ready").map_err(io)?;
     replies.flush().map_err(io)?;
@@ -124,6 +168,20 @@ pub fn run_node(
             ["@metric", name, value] => {
                 if let Ok(v) = value.parse::<f64>() {
                     core.control.metrics().record_remote(name, v);
+                }
+                continue;
+            }
+            ["@hello"] => continue,
+            ["@await", n] => {
+                let (Some(z), Ok(n)) = (&zenoh, n.parse::<u64>()) else {
+                    break;
+                };
+                if !z.wait_received(n, AWAIT_TIMEOUT) {
+                    return Err(RunError::Transport(format!(
+                        "{n} samples from other hosts were due, {} arrived within {} s",
+                        z.received_total(),
+                        AWAIT_TIMEOUT.as_secs()
+                    )));
                 }
                 continue;
             }
@@ -165,6 +223,18 @@ pub fn run_node(
             )
             .map_err(io)?;
         }
+        if let Some(z) = &zenoh {
+            let mut changed: Vec<String> = Vec::new();
+            for (k, n) in z.sent_by_topic() {
+                if reported.get(&k) != Some(&n) {
+                    changed.push(format!("{}={n}", key_expr(&k)));
+                    reported.insert(k, n);
+                }
+            }
+            if !changed.is_empty() {
+                writeln!(replies, "@zsent {}", changed.join(" ")).map_err(io)?;
+            }
+        }
         writeln!(replies, "{}", state_line(&core, sent())).map_err(io)?;
         replies.flush().map_err(io)?;
     }
@@ -200,14 +270,28 @@ struct NodeState {
     busy: bool,
 }
 
-/// Reads a node's `@next` reply; the `@metric` lines before it go to `metrics`.
+/// Reads a node's `@next` reply; the `@metric` lines before it go to `metrics`, the counts
+/// of its `@zsent` lines into `zsent`.
 fn read_state(
     link: &mut dyn NodeLink,
     metrics: &mut Vec<String>,
+    zsent: &mut HashMap<String, u64>,
 ) -> Result<NodeState, LockstepError> {
     let mut line = link.recv()?;
-    while line.starts_with("@metric ") {
-        metrics.push(line);
+    loop {
+        if line.starts_with("@metric ") {
+            metrics.push(line);
+        } else if let Some(counts) = line.strip_prefix("@zsent ") {
+            for item in counts.split_whitespace() {
+                if let Some((key, n)) = item.rsplit_once('=')
+                    && let Ok(n) = n.parse()
+                {
+                    zsent.insert(key.to_owned(), n);
+                }
+            }
+        } else {
+            break;
+        }
         line = link.recv()?;
     }
     let bad = || LockstepError::Protocol {
@@ -231,13 +315,19 @@ fn read_state(
 }
 
 /// The coordinator's view of the nodes, and the metric records on their way between them.
-struct Coordinator {
+struct Coordinator<'a> {
     states: Vec<NodeState>,
     outbox: Vec<Vec<String>>,
+    /// Samples published so far per zenoh topic.
+    zsent: HashMap<String, u64>,
+    /// Per node, the zenoh topics it imports, and the count it was last told to await.
+    imports: &'a [Vec<String>],
+    awaited: Vec<u64>,
 }
 
-impl Coordinator {
-    /// Sends `command` to node `i`, after the metric records the others made meanwhile.
+impl Coordinator<'_> {
+    /// Sends `command` to node `i`, after the metric records the others made meanwhile and,
+    /// if samples from other hosts are due, an `@await`.
     fn send(
         &mut self,
         links: &mut [&mut dyn NodeLink],
@@ -247,13 +337,24 @@ impl Coordinator {
         for line in std::mem::take(&mut self.outbox[i]) {
             links[i].send(&line)?;
         }
+        let due: u64 = self
+            .imports
+            .get(i)
+            .into_iter()
+            .flatten()
+            .filter_map(|k| self.zsent.get(k))
+            .sum();
+        if due > self.awaited[i] {
+            self.awaited[i] = due;
+            links[i].send(&format!("@await {due}"))?;
+        }
         links[i].send(command)
     }
 
     /// Reads node `i`'s state, passing its metric records to every other node.
     fn read(&mut self, links: &mut [&mut dyn NodeLink], i: usize) -> Result<(), LockstepError> {
         let mut metrics = Vec::new();
-        self.states[i] = read_state(&mut *links[i], &mut metrics)?;
+        self.states[i] = read_state(&mut *links[i], &mut metrics, &mut self.zsent)?;
         if !metrics.is_empty() {
             for (j, outbox) in self.outbox.iter_mut().enumerate() {
                 if j != i {
@@ -291,9 +392,11 @@ pub struct LockstepOutcome {
 }
 
 /// Drives the nodes behind `links` (in file order, each already `@ready`) through
-/// `duration` of simulated time; see the module docs.
+/// `duration` of simulated time; `imports` lists each node's topics from other hosts (see
+/// [`imports`]). See the module docs.
 pub fn coordinate(
     links: &mut [&mut dyn NodeLink],
+    imports: &[Vec<String>],
     duration: std::time::Duration,
     interrupt: &AtomicBool,
 ) -> Result<LockstepOutcome, LockstepError> {
@@ -301,6 +404,9 @@ pub fn coordinate(
     let mut nodes = Coordinator {
         states: vec![NodeState::default(); links.len()],
         outbox: vec![Vec::new(); links.len()],
+        zsent: HashMap::new(),
+        imports,
+        awaited: vec![0; links.len()],
     };
     nodes.poll_all(links, Time::ZERO)?;
     let mut stopping: Option<StopReason> = None;

@@ -11,6 +11,7 @@
 
 pub mod hosts;
 pub mod lockstep;
+pub mod lockstep_remote;
 pub mod placement;
 pub mod replay;
 pub mod sim;
@@ -348,6 +349,18 @@ pub(crate) fn build_actors(
             episode: control.episode(),
             spec: spec.clone(),
         });
+    }
+    // A deterministic run across hosts: every publisher must reach its subscribers on the
+    // other hosts before a start hook publishes anything.
+    if let Some(z) = transport.zenoh().filter(|z| z.is_polled())
+        && let Err(missing) = z.wait_routed(lockstep::ROUTE_TIMEOUT)
+    {
+        let names: Vec<String> = missing.iter().map(ToString::to_string).collect();
+        return Err(RunError::Transport(format!(
+            "no subscriber on the other hosts appeared for {} within {} s",
+            names.join(", "),
+            lockstep::ROUTE_TIMEOUT.as_secs()
+        )));
     }
     for inst in &mut instances {
         inst.actor

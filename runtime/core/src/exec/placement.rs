@@ -87,19 +87,13 @@ pub fn fabric(
     else {
         return Ok(fabric);
     };
-    if wake_mode == WakeMode::Polled {
-        return Err(RunError::Transport(format!(
-            "node `{node}` exchanges messages with another host, and deterministic (`clock: sim`) \
-             runs across hosts are not built yet; run it on the wall clock or on one host"
-        )));
-    }
     if crate::topology::hosts::runs_insecure(topology) {
         tracing::warn!(
             "links between hosts run WITHOUT TLS (`insecure: true`): anyone on the network can \
              read and inject messages"
         );
     }
-    let routes = zenoh_routes(topology, registry, node, &config)?;
+    let routes = zenoh_routes(topology, registry, node, &config, wake_mode)?;
     Ok(fabric.with_zenoh(routes))
 }
 
@@ -109,6 +103,7 @@ fn zenoh_routes(
     registry: &Registry,
     node: &str,
     config: &crate::transport::zenoh_config::SessionConfig,
+    wake_mode: WakeMode,
 ) -> Result<ZenohRoutes, RunError> {
     let failed = |e: String| RunError::Transport(format!("node `{node}`: {e}"));
     if let Some(tls) = &config.tls {
@@ -146,10 +141,17 @@ fn zenoh_routes(
             .is_some_and(|p| p.mode == InputMode::Latest);
         *modes.entry(key).or_insert(true) &= latest;
     }
-    let droppable = modes.into_iter().filter(|(_, l)| *l).map(|(k, _)| k);
-    let zenoh = Zenoh::open(zconfig)
+    // A deterministic run must lose nothing: every topic waits rather than drops there.
+    let droppable = modes
+        .into_iter()
+        .filter(|(_, l)| *l && wake_mode == WakeMode::Threads)
+        .map(|(k, _)| k);
+    let mut zenoh = Zenoh::open(zconfig)
         .map_err(|e| failed(format!("{e}: {}", error_chain(&e))))?
         .droppable(droppable);
+    if wake_mode == WakeMode::Polled {
+        zenoh = zenoh.polled();
+    }
     let presence = hosts::Presence::declare(zenoh.session(), topology, node).map_err(failed)?;
     Ok(ZenohRoutes {
         zenoh,

@@ -156,6 +156,8 @@ struct Inner {
     hubs: Mutex<HashMap<(TopicKey, bool), Hub>>,
     /// Topics that only latest-value inputs read: under congestion, drop rather than wait.
     droppable: Mutex<HashSet<TopicKey>>,
+    /// What lockstep runs need: counts per topic, publishers, deferred wake-ups.
+    sync: sync::SyncState,
     tap: Option<Arc<dyn Tap>>,
     counters: Arc<Counters>,
 }
@@ -192,6 +194,7 @@ impl Zenoh {
                 local: InProcess::new(),
                 hubs: Mutex::new(HashMap::new()),
                 droppable: Mutex::default(),
+                sync: sync::SyncState::default(),
                 tap,
                 counters: Arc::default(),
             }),
@@ -252,6 +255,7 @@ impl Zenoh {
         }
         let feed = make_feed()?;
         let gaps = Arc::new(AtomicU64::new(0));
+        let received = self.inner.sync.received_counter(key);
         let topic = key_expr(key);
         let intake = Arc::new(Mutex::new(Intake {
             name: topic.clone(),
@@ -262,6 +266,7 @@ impl Zenoh {
             decode,
             gaps: Arc::clone(&gaps),
             counters: Arc::clone(&self.inner.counters),
+            received,
         }));
         let live = Arc::clone(&intake);
         let subscriber = self
@@ -350,7 +355,8 @@ impl Zenoh {
         } else {
             builder.priority(Priority::DataHigh).express(true)
         };
-        let publisher = builder.wait().map_err(|e| backend(key, e))?;
+        let publisher = Arc::new(builder.wait().map_err(|e| backend(key, e))?);
+        let topic_sent = self.inner.sync.register_publisher(key, &publisher);
         let last: Arc<Mutex<Option<(ZBytes, u64)>>> = Arc::default();
         let id = random_id();
         let answer_last = Arc::clone(&last);
@@ -387,6 +393,7 @@ impl Zenoh {
             last,
             id,
             seq: 0,
+            topic_sent,
             tap: self.inner.tap.clone(),
             counters: Arc::clone(&self.inner.counters),
         })
@@ -404,6 +411,8 @@ struct Intake<T> {
     decode: fn(&[u8]) -> Option<T>,
     gaps: Arc<AtomicU64>,
     counters: Arc<Counters>,
+    /// This topic's received count, if this hub is the one that counts it.
+    received: Option<Arc<AtomicU64>>,
 }
 
 impl<T> Intake<T> {
@@ -443,6 +452,9 @@ impl<T> Intake<T> {
         self.last = (att.publisher, att.seq);
         if self.feed.send(&value).is_ok() && !att.replay {
             self.counters.received.fetch_add(1, Ordering::Release);
+            if let Some(r) = &self.received {
+                r.fetch_add(1, Ordering::Release);
+            }
         }
     }
 }
@@ -451,11 +463,12 @@ impl<T> Intake<T> {
 struct ZenohSender {
     key: TopicKey,
     type_name: &'static str,
-    publisher: zenoh::pubsub::Publisher<'static>,
+    publisher: Arc<zenoh::pubsub::Publisher<'static>>,
     _queryable: zenoh::query::Queryable<()>,
     last: Arc<Mutex<Option<(ZBytes, u64)>>>,
     id: u64,
     seq: u64,
+    topic_sent: Arc<AtomicU64>,
     tap: Option<Arc<dyn Tap>>,
     counters: Arc<Counters>,
 }
@@ -475,6 +488,7 @@ impl ZenohSender {
             .wait()
             .map_err(|e| backend(&self.key, e))?;
         self.counters.sent.fetch_add(1, Ordering::Release);
+        self.topic_sent.fetch_add(1, Ordering::Release);
         Ok(())
     }
 }
@@ -587,6 +601,7 @@ impl Transport for Zenoh {
         drop(self.inner.local.subscriber::<M>(key, mode, None)?);
         let latest = mode == InputMode::Latest;
         let hub = Self::hub_key(key, latest);
+        let wake = self.inner.sync.wrap_wake(wake);
         let rx = self.inner.local.subscriber::<M>(&hub, mode, wake)?;
         let feed = || self.inner.local.publisher::<M>(&hub);
         let gaps = self.ensure_hub(key, latest, M::TYPE_NAME, feed, decode_message::<M>)?;
@@ -611,12 +626,16 @@ impl Transport for Zenoh {
         drop(self.inner.local.blob_subscriber(key, mode, None)?);
         let latest = mode == InputMode::Latest;
         let hub = Self::hub_key(key, latest);
+        let wake = self.inner.sync.wrap_wake(wake);
         let rx = self.inner.local.blob_subscriber(&hub, mode, wake)?;
         let feed = || self.inner.local.blob_publisher(&hub);
         let gaps = self.ensure_hub(key, latest, BLOB_TYPE_NAME, feed, decode_blob)?;
         Ok(Box::new(HubReceiver::new(rx, gaps, mode)))
     }
 }
+
+#[path = "zenoh_sync.rs"]
+mod sync;
 
 #[cfg(test)]
 #[path = "zenoh_tests.rs"]

@@ -1,0 +1,114 @@
+# H2Arm with the trainer on a second host: the robot host runs the control loop and the
+# planner, a GPU host runs the behavioural-cloning trainer. The trainer receives the teacher's
+# trajectories from the robot over zenoh and sends the weights back; the policy uses them. The
+# run is deterministic across both hosts (lockstep, coordinated from the robot's `runtime up`)
+# and gives the same table as h2arm.yaml. Mutual TLS with the certificates of `runtime certs`;
+# only the GPU host may publish weights (zenoh access control). The addresses are those of
+# deploy/lab.sh's two network namespaces:
+#   deploy/lab.sh create rtlab                        # once: namespaces rtlab-a, rtlab-b
+#   runtime certs --out deploy/certs --topology topology/h2arm_remote.yaml
+#   ip netns exec rtlab-b runtime up topology/h2arm_remote.yaml --host gpu &
+#   ip netns exec rtlab-a runtime up topology/h2arm_remote.yaml --host robot
+# On two machines: put their addresses below and run the two `up` commands there.
+name: h2arm_remote
+seed: 1
+clock: sim
+duration_s: 20000        # an upper bound in simulated seconds; the study stops itself
+
+hosts:
+  robot: { listen: ["tls/10.77.0.1:7447"] }
+  gpu:   { listen: ["tls/10.77.0.2:7447"] }
+
+security:
+  certificates: deploy/certs
+  publishers: { trainer.weights: [gpu] }
+
+nodes:
+  control: { host: robot, actors: [arm, camera, ekf, tracker, policy, llc, study] }
+  planner: { host: robot, actors: [planner] }
+  trainer: { host: gpu, actors: [trainer] }
+
+# What the study's report is drawn from (`runtime report`); written on every run of this file,
+# and the report is written next to it.
+record:
+  path: target/runs/h2arm_remote/run.mcap
+  topics: [study.setup, study.episode, camera.observation]
+
+actors:
+  arm:     { kind: h2arm.plant, rate_hz: 100, offset_ms: 5 }
+  camera:  { kind: h2arm.camera, rate_hz: 2.5 }
+  ekf:     { kind: h2arm.ekf, on: observation }
+  planner: { kind: bsp.planner, class: async, on: request }
+  tracker: { kind: bsp.tracker, rate_hz: 2.5, offset_ms: 1 }
+  policy:
+    kind: gru.policy
+    class: realtime
+    rate_hz: 2.5
+    offset_ms: 1
+    params:
+      models: &models
+        - { name: cdl, layers: 2, hidden: 50, regressor: 3, output: cartesian }
+        - { name: mdl, layers: 5, hidden: 500, regressor: 3, output: motor }
+        - { name: mdl_l2, layers: 5, hidden: 500, regressor: 2, output: motor }
+        - { name: mdl_l5, layers: 5, hidden: 500, regressor: 5, output: motor }
+  llc:     { kind: h2arm.llc, rate_hz: 100, offset_ms: 2 }
+  trainer:
+    kind: bc.trainer
+    class: async
+    rate_hz: 2.5
+    offset_ms: 3
+    params:
+      models: *models
+      training: { epochs: 60 }
+      epochs: { mdl: 25, mdl_l2: 25, mdl_l5: 25 }
+      out_dir: target/h2arm-models
+  study:
+    kind: h2arm.study
+    on: observation
+    params:
+      models: *models
+      collect: { noise_free: 34, noisy: 63, noise_scales: [0.035, 0.05], corners: [1, 2], max_attempts: 300 }
+      evaluate:
+        # Table 1: 20 episodes per set, over the four corners.
+        - { label: CDL, controller: cdl, noise: 0.0, episodes: 20 }
+        - { label: MDL, controller: mdl, noise: 0.0, episodes: 20 }
+        - { label: CDL, controller: cdl, noise: 0.035, episodes: 20 }
+        - { label: MDL, controller: mdl, noise: 0.035, episodes: 20 }
+        # BSP on the same test sets.
+        - { label: BSP, controller: bsp, noise: 0.0, episodes: 20 }
+        - { label: BSP, controller: bsp, noise: 0.035, episodes: 20 }
+        # Extra experiments (Fig. 14): regressor length and a larger noise.
+        - { label: MDL l=2, controller: mdl_l2, noise: 0.0, episodes: 20 }
+        - { label: MDL l=2, controller: mdl_l2, noise: 0.035, episodes: 20 }
+        - { label: MDL l=5, controller: mdl_l5, noise: 0.0, episodes: 20 }
+        - { label: MDL l=5, controller: mdl_l5, noise: 0.035, episodes: 20 }
+        - { label: MDL w=0.05, controller: mdl, noise: 0.05, episodes: 20 }
+
+connections:
+  - arm.blob -> camera.truth
+  - llc.motors -> arm.motors
+  - llc.joints -> ekf.joints
+  - camera.observation -> ekf.observation
+  - camera.observation -> tracker.observation
+  - camera.observation -> policy.observation
+  - camera.observation -> llc.observation
+  - camera.observation -> trainer.observation
+  - camera.observation -> study.observation
+  - ekf.belief -> tracker.belief
+  - tracker.request -> planner.request
+  - planner.plan -> tracker.plan
+  - tracker.command -> llc.teacher
+  - tracker.command -> trainer.teacher
+  - policy.command -> llc.policy
+  - llc.reference -> trainer.motors
+  - trainer.weights -> policy.weights
+  - policy.status -> study.status
+  - study.episode -> trainer.episodes
+  - study.setup -> arm.setup
+  - study.setup -> camera.setup
+  - study.setup -> ekf.setup
+  - study.setup -> planner.setup
+  - study.setup -> tracker.setup
+  - study.setup -> policy.setup
+  - study.setup -> llc.setup
+  - study.setup -> trainer.setup
