@@ -260,3 +260,57 @@ fn a_host_that_may_not_publish_a_topic_is_refused_and_logged() {
         robot.log()
     );
 }
+
+/// The `trace digest: …` a run printed.
+fn digest(run: &Run) -> Option<String> {
+    run.seen
+        .iter()
+        .find_map(|l| l.strip_prefix("trace digest: ").map(str::to_owned))
+}
+
+#[test]
+fn h2arm_with_a_remote_trainer_gives_the_one_host_run_bit_for_bit() {
+    let lab = Lab::new();
+    let name = format!("{}-h2arm", lab.name);
+    let text = std::fs::read_to_string(root().join("topology/h2arm_remote_quick.yaml"))
+        .expect("topology")
+        .replace("10.77.0.", &format!("{}.", lab.subnet));
+    let file = lab.dir.join("h2arm_remote_quick.yaml");
+    std::fs::write(&file, text).expect("write topology");
+    let certs = lab.certs(&file, "certs");
+    let args = ["--name", name.as_str()];
+    let mut gpu = lab.up('b', &file, "gpu", &certs, &args);
+    let mut robot = lab.up('a', &file, "robot", &certs, &args);
+    assert!(robot.finish(), "robot host failed:\n{}", robot.log());
+    assert!(gpu.finish(), "gpu host failed:\n{}", gpu.log());
+    assert!(
+        gpu.saw("trained: loss"),
+        "the trainer trained on the GPU host:\n{}",
+        gpu.log()
+    );
+    assert!(
+        robot.saw("| CDL |") && robot.saw("| MDL |"),
+        "the study printed its table:\n{}",
+        robot.log()
+    );
+    assert!(!robot.saw("refused by access control"), "{}", robot.log());
+    // The same study on one host, in three processes.
+    let out = Command::new(env!("CARGO_BIN_EXE_runtime"))
+        .args(["up", "topology/h2arm_quick.yaml", "--name", name.as_str()])
+        .current_dir(root())
+        .env("NO_COLOR", "1")
+        .output()
+        .expect("one-host run");
+    assert!(out.status.success());
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let one_host = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("trace digest: "))
+        .expect("one-host digest");
+    assert_eq!(
+        digest(&robot).as_deref(),
+        Some(one_host),
+        "two hosts must repeat the one-host run exactly:\n{}",
+        robot.log()
+    );
+}
