@@ -314,3 +314,64 @@ fn h2arm_with_a_remote_trainer_gives_the_one_host_run_bit_for_bit() {
         robot.log()
     );
 }
+
+/// A zenoh client in another language (Python's eclipse-zenoh) reads a running topology's
+/// topic from the documented key expressions, encodings and layouts. Runs where
+/// `RUNTIME_TEST_PYTHON` names a Python with `zenoh` installed (`.ci/run` sets one up).
+#[test]
+fn a_python_zenoh_client_subscribes_to_a_topic_between_hosts() {
+    let Ok(python) = std::env::var("RUNTIME_TEST_PYTHON") else {
+        eprintln!("RUNTIME_TEST_PYTHON is not set: the Python zenoh client test did not run");
+        return;
+    };
+    let lab = Lab::new();
+    let name = format!("{}-py", lab.name);
+    let text = std::fs::read_to_string(root().join("topology/mass_spring_hosts.yaml"))
+        .expect("topology")
+        .replace("127.0.0.1:7611", &format!("{}.1:7611", lab.subnet))
+        .replace("127.0.0.1:7621", &format!("{}.2:7621", lab.subnet));
+    let file = lab.dir.join("hosts.yaml");
+    std::fs::write(&file, text).expect("write topology");
+    let none = lab.dir.join("no-certs");
+    let args = ["--name", name.as_str(), "--duration", "8"];
+    let mut robot = lab.up('a', &file, "robot", &none, &args);
+    // The client runs on the other host and connects to the robot's control node.
+    let out = Command::new("ip")
+        .args(["netns", "exec", &lab.ns('b'), &python])
+        .arg(root().join("docs/examples/subscribe_zenoh.py"))
+        .args([
+            &format!("tcp/{}.1:7611", lab.subnet),
+            name.as_str(),
+            "sensor",
+            "measurement",
+            "20",
+        ])
+        .output()
+        .expect("run the Python client");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    robot.finish();
+    let lines: Vec<&str> = stdout.lines().collect();
+    assert_eq!(lines.len(), 20, "{stdout}");
+    let mut last = 0u64;
+    for l in &lines {
+        assert!(l.contains("application/octet-stream;rt.Scalar"), "{l}");
+        let seq: u64 = l
+            .split_whitespace()
+            .find_map(|w| w.strip_prefix("seq="))
+            .and_then(|s| s.parse().ok())
+            .expect("a sequence number");
+        assert!(seq > last, "sequence numbers rise: {stdout}");
+        last = seq;
+        let value: f64 = l
+            .split_whitespace()
+            .find_map(|w| w.strip_prefix("value="))
+            .and_then(|s| s.parse().ok())
+            .expect("a value");
+        assert!(value.is_finite() && value.abs() < 5.0, "a position: {l}");
+    }
+}
