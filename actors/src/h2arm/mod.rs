@@ -25,6 +25,7 @@ pub mod report;
 pub mod study;
 pub mod task;
 pub mod trainer;
+pub mod weights_source;
 
 use runtime_core::Registry;
 
@@ -65,5 +66,9 @@ pub fn register(r: &mut Registry) {
     .register::<study::Study>(
         "h2arm.study",
         "runs the paper's episodes and prints its Table 1",
+    )
+    .register::<weights_source::WeightsSource>(
+        "bc.weights_source",
+        "offers freshly initialised, versioned weights for each policy model every tick",
     );
 }

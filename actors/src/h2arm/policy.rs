@@ -116,8 +116,12 @@ impl Policy {
 impl Actor for Policy {
     type Params = PolicyParams;
     const PORTS: &'static [PortSpec] = &[
-        PortSpec::latest::<BlobObservation>("observation", "camera measurements"),
-        PortSpec::latest::<EpisodeSetup>("setup", "which model drives"),
+        PortSpec::latest::<BlobObservation>("observation", "camera measurements").optional(),
+        PortSpec::latest::<EpisodeSetup>(
+            "setup",
+            "which model drives (none: the policy only takes weights)",
+        )
+        .optional(),
         PortSpec::blob_input(
             "weights",
             runtime_core::transport::InputMode::Queue(16),

@@ -158,6 +158,31 @@ impl Run {
         status.success()
     }
 
+    /// Reads lines until `count` of them contain `needle`.
+    fn wait_for(&mut self, needle: &str, count: usize) {
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while self.seen.iter().filter(|l| l.contains(needle)).count() < count {
+            if Instant::now() > deadline {
+                panic!("`{needle}` ×{count} never appeared:\n{}", self.log());
+            }
+            if let Ok(line) = self.rx.recv_timeout(Duration::from_millis(50)) {
+                self.seen.push(line);
+            }
+        }
+    }
+
+    /// Takes the lines that arrived so far, then counts those containing `needle`.
+    fn drain_count(&mut self, needle: &str) -> usize {
+        while let Ok(line) = self.rx.try_recv() {
+            self.seen.push(line);
+        }
+        self.count(needle)
+    }
+
+    fn count(&self, needle: &str) -> usize {
+        self.seen.iter().filter(|l| l.contains(needle)).count()
+    }
+
     fn saw(&self, needle: &str) -> bool {
         self.seen.iter().any(|l| l.contains(needle))
     }
@@ -374,4 +399,59 @@ fn a_python_zenoh_client_subscribes_to_a_topic_between_hosts() {
             .expect("a value");
         assert!(value.is_finite() && value.abs() < 5.0, "a position: {l}");
     }
+}
+
+/// `(ticks, overruns)` of `actor` in a run's report table.
+fn ticks(run: &Run, actor: &str) -> Option<(u64, u64)> {
+    run.seen.iter().rev().find_map(|l| {
+        let w: Vec<&str> = l.split_whitespace().collect();
+        match w.as_slice() {
+            [name, _class, ticks, _errors, overruns, _max] if *name == actor => {
+                Some((ticks.parse().ok()?, overruns.parse().ok()?))
+            }
+            _ => None,
+        }
+    })
+}
+
+#[test]
+fn the_policy_keeps_ticking_while_the_trainer_link_is_down_and_takes_weights_after() {
+    let lab = Lab::new();
+    let text = std::fs::read_to_string(root().join("tests/fixtures/valid-remote-weights.yaml"))
+        .expect("topology")
+        .replace("10.77.0.", &format!("{}.", lab.subnet))
+        .replace("name: remote_weights", &format!("name: {}-w", lab.name));
+    let file = lab.dir.join("weights.yaml");
+    std::fs::write(&file, text).expect("write topology");
+    let none = lab.dir.join("no-certs");
+    let mut gpu = lab.up('b', &file, "gpu", &none, &[]);
+    let mut robot = lab.up('a', &file, "robot", &none, &[]);
+    let loaded = "policy weights loaded";
+    robot.wait_for(loaded, 3);
+    lab_script(&["link", &lab.name, "down"]);
+    let at_down = robot.drain_count(loaded);
+    std::thread::sleep(Duration::from_secs(4));
+    let before_up = robot.drain_count(loaded);
+    // Offered 4 times a second by the trainer, none got through (one may have been on its way).
+    assert!(
+        before_up <= at_down + 1,
+        "weights arrived over a link that was down ({at_down} → {before_up}):\n{}",
+        robot.log()
+    );
+    lab_script(&["link", &lab.name, "up"]);
+    robot.wait_for(loaded, before_up + 2);
+    assert!(robot.finish(), "robot host failed:\n{}", robot.log());
+    gpu.finish();
+    let (ticks, overruns) = ticks(&robot, "policy").expect("the policy's report line");
+    assert_eq!(overruns, 0, "the policy missed ticks:\n{}", robot.log());
+    assert!(
+        ticks >= 14 * 50 * 95 / 100,
+        "the policy ticked {ticks} times in 14 s at 50 Hz:\n{}",
+        robot.log()
+    );
+    assert!(
+        !robot.saw("weight offer refused"),
+        "every offer was good:\n{}",
+        robot.log()
+    );
 }

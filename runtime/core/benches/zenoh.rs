@@ -62,6 +62,9 @@ runtime_core::message! {
 const ROLE: &str = "RT_ZENOH_BENCH_ROLE";
 /// How long any wait for the other process may take before the bench gives up.
 const PATIENCE: Duration = Duration::from_secs(20);
+/// Queue depth of the ping-pong subscribers (one message is in flight; a queue input holds
+/// `depth` messages in place, so 1024 × 64 KiB would be a 64 MiB ring of cold memory).
+const DEPTH: usize = 16;
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() as f64 - 1.0) * p).round() as usize]
@@ -247,7 +250,7 @@ fn echo_ours<M: Message>(run: &str, endpoint: &str, count: u64) {
     let t = ours(endpoint, false);
     wait_peer(t.session());
     let mut rx = t
-        .subscriber::<M>(&key(run, "ping"), InputMode::Queue(1024), None)
+        .subscriber::<M>(&key(run, "ping"), InputMode::Queue(DEPTH), None)
         .expect("ping subscriber");
     let mut tx = t.publisher::<M>(&key(run, "pong")).expect("pong");
     wait_routed(&t);
@@ -261,7 +264,7 @@ fn echo_ours<M: Message>(run: &str, endpoint: &str, count: u64) {
 fn echo_raw<M: Message>(run: &str, endpoint: &str, count: u64) {
     let s = open(endpoint, false);
     wait_peer(&s);
-    let (_sub, pings) = raw_subscriber(&s, &key(run, "ping"), 1024, seq_of);
+    let (_sub, pings) = raw_subscriber(&s, &key(run, "ping"), DEPTH, seq_of);
     let publ = raw_publisher(&s, &key(run, "pong"), M::TYPE_NAME);
     wait_matching(&publ);
     let mut reply = <M as bytemuck::Zeroable>::zeroed();
@@ -464,7 +467,7 @@ fn ping_ours<M: Message>(role: &str, rounds: u64) -> Vec<f64> {
     let t = ours(&endpoint, true);
     let mut tx = t.publisher::<M>(&key(&run, "ping")).expect("ping");
     let mut rx = t
-        .subscriber::<M>(&key(&run, "pong"), InputMode::Queue(1024), None)
+        .subscriber::<M>(&key(&run, "pong"), InputMode::Queue(DEPTH), None)
         .expect("pong subscriber");
     let warm = 200;
     let child = spawn(role, &[run, endpoint, (rounds + warm).to_string()], false);
@@ -488,7 +491,7 @@ fn ping_raw<M: Message>(role: &str, rounds: u64) -> Vec<f64> {
     let (run, endpoint) = (run_name(role), endpoint());
     let s = open(&endpoint, true);
     let publ = raw_publisher(&s, &key(&run, "ping"), M::TYPE_NAME);
-    let (_sub, pongs) = raw_subscriber(&s, &key(&run, "pong"), 1024, seq_of);
+    let (_sub, pongs) = raw_subscriber(&s, &key(&run, "pong"), DEPTH, seq_of);
     let warm = 200;
     let child = spawn(role, &[run, endpoint, (rounds + warm).to_string()], false);
     wait_matching(&publ);
@@ -600,6 +603,9 @@ fn blob(len: usize, rounds: u64) {
 /// Pins this thread, and the threads it starts later (zenoh's among them), to `cpu` where
 /// permitted, so that the two ends of a ping-pong do not share a core by chance.
 fn pin(cpu: usize) {
+    if std::env::var("ZB_NOPIN").is_ok() {
+        return;
+    }
     // SAFETY: cpu_set_t is plain data; sched_setaffinity reads it for this thread.
     unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
@@ -624,10 +630,22 @@ fn main() {
         "| payload            | ours p50 | ours p99 | ours p99.9 | raw p50 | raw p99 | raw p99.9 | p50 ratio |"
     );
     println!("|---|---:|---:|---:|---:|---:|---:|---:|");
-    fixed::<P64>("64 B", "64", rounds);
-    fixed::<P1K>("1 KiB", "1k", rounds);
-    fixed::<P16K>("16 KiB", "16k", rounds);
-    fixed::<P64K>("64 KiB", "64k", rounds / 2);
+    let only = std::env::var("ZB_ONLY").unwrap_or_default();
+    if only.is_empty() || only == "64" {
+        fixed::<P64>("64 B", "64", rounds);
+    }
+    if only.is_empty() || only == "1k" {
+        fixed::<P1K>("1 KiB", "1k", rounds);
+    }
+    if only.is_empty() || only == "16k" {
+        fixed::<P16K>("16 KiB", "16k", rounds);
+    }
+    if only.is_empty() || only == "64k" {
+        fixed::<P64K>("64 KiB", "64k", rounds / 2);
+    }
+    if only == "64k" || only == "64" {
+        return;
+    }
     for len in [256 << 10, 1 << 20, 4 << 20] {
         blob(len, if quick { 60 } else { 300 });
     }
