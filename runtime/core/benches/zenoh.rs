@@ -603,9 +603,6 @@ fn blob(len: usize, rounds: u64) {
 /// Pins this thread, and the threads it starts later (zenoh's among them), to `cpu` where
 /// permitted, so that the two ends of a ping-pong do not share a core by chance.
 fn pin(cpu: usize) {
-    if std::env::var("ZB_NOPIN").is_ok() {
-        return;
-    }
     // SAFETY: cpu_set_t is plain data; sched_setaffinity reads it for this thread.
     unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
@@ -630,22 +627,10 @@ fn main() {
         "| payload            | ours p50 | ours p99 | ours p99.9 | raw p50 | raw p99 | raw p99.9 | p50 ratio |"
     );
     println!("|---|---:|---:|---:|---:|---:|---:|---:|");
-    let only = std::env::var("ZB_ONLY").unwrap_or_default();
-    if only.is_empty() || only == "64" {
-        fixed::<P64>("64 B", "64", rounds);
-    }
-    if only.is_empty() || only == "1k" {
-        fixed::<P1K>("1 KiB", "1k", rounds);
-    }
-    if only.is_empty() || only == "16k" {
-        fixed::<P16K>("16 KiB", "16k", rounds);
-    }
-    if only.is_empty() || only == "64k" {
-        fixed::<P64K>("64 KiB", "64k", rounds / 2);
-    }
-    if only == "64k" || only == "64" {
-        return;
-    }
+    fixed::<P64>("64 B", "64", rounds);
+    fixed::<P1K>("1 KiB", "1k", rounds);
+    fixed::<P16K>("16 KiB", "16k", rounds);
+    fixed::<P64K>("64 KiB", "64k", rounds / 2);
     for len in [256 << 10, 1 << 20, 4 << 20] {
         blob(len, if quick { 60 } else { 300 });
     }

@@ -247,7 +247,7 @@ impl Zenoh {
         latest: bool,
         type_name: &'static str,
         make_feed: impl FnOnce() -> Result<Box<dyn Sender<T>>, TransportError>,
-        decode: fn(&[u8]) -> Option<T>,
+        decode: fn(&ZBytes) -> Option<T>,
     ) -> Result<Arc<AtomicU64>, TransportError> {
         let mut hubs = lock(&self.inner.hubs);
         if let Some(hub) = hubs.get(&(key.clone(), latest)) {
@@ -408,7 +408,7 @@ struct Intake<T> {
     /// (publisher instance, last sequence number) of what was passed on.
     last: (u64, u64),
     feed: Box<dyn Sender<T>>,
-    decode: fn(&[u8]) -> Option<T>,
+    decode: fn(&ZBytes) -> Option<T>,
     gaps: Arc<AtomicU64>,
     counters: Arc<Counters>,
     /// This topic's received count, if this hub is the one that counts it.
@@ -444,7 +444,7 @@ impl<T> Intake<T> {
                 self.gaps.fetch_add(lost, Ordering::Relaxed);
             }
         }
-        let Some(value) = (self.decode)(&sample.payload().to_bytes()) else {
+        let Some(value) = (self.decode)(sample.payload()) else {
             self.counters
                 .reject(&self.name, "payload of the wrong length or shape");
             return;
@@ -522,10 +522,27 @@ fn blob_payload(blob: &Blob) -> ZBytes {
     writer.finish()
 }
 
-fn decode_blob(payload: &[u8]) -> Option<Blob> {
-    let zero = payload.iter().position(|&b| b == 0)?;
-    let format = std::str::from_utf8(&payload[..zero]).ok()?;
-    Some(Blob::new(format, payload[zero + 1..].to_vec()))
+/// The blob in `payload`, copied once from zenoh's pieces (a large sample arrives in fragments).
+fn decode_blob(payload: &ZBytes) -> Option<Blob> {
+    let mut format: Vec<u8> = Vec::new();
+    let mut data: Option<Vec<u8>> = None;
+    for piece in payload.slices() {
+        match &mut data {
+            Some(d) => d.extend_from_slice(piece),
+            None => match piece.iter().position(|&b| b == 0) {
+                Some(zero) => {
+                    format.extend_from_slice(&piece[..zero]);
+                    let mut d = Vec::with_capacity(payload.len() - format.len() - 1);
+                    d.extend_from_slice(&piece[zero + 1..]);
+                    data = Some(d);
+                }
+                None if format.len() + piece.len() <= 256 => format.extend_from_slice(piece),
+                None => return None,
+            },
+        }
+    }
+    let format = std::str::from_utf8(&format).ok()?;
+    Some(Blob::new(format, data?))
 }
 
 impl Sender<Blob> for BlobSender {
@@ -573,8 +590,19 @@ impl<T> Receiver<T> for HubReceiver<T> {
     }
 }
 
-fn decode_message<M: Message>(payload: &[u8]) -> Option<M> {
-    M::from_bytes(payload)
+/// The message in `payload`, copied once from zenoh's pieces; `None` for the wrong length.
+fn decode_message<M: Message>(payload: &ZBytes) -> Option<M> {
+    if payload.len() != std::mem::size_of::<M>() {
+        return None;
+    }
+    let mut message = M::zeroed();
+    let bytes = bytemuck::bytes_of_mut(&mut message);
+    let mut at = 0;
+    for piece in payload.slices() {
+        bytes.get_mut(at..at + piece.len())?.copy_from_slice(piece);
+        at += piece.len();
+    }
+    (at == bytes.len()).then_some(message)
 }
 
 impl Transport for Zenoh {
