@@ -29,9 +29,16 @@ def main() -> int:
     config.insert_json5("connect/endpoints", json.dumps([endpoint]))
     config.insert_json5("scouting/multicast/enabled", "false")
     done = threading.Event()
+    lock = threading.Lock()
     seen = []
 
     def on_sample(sample: zenoh.Sample) -> None:
+        with lock:
+            if len(seen) >= count:
+                return  # zenoh may call back again before the subscriber is undeclared
+            show(sample)
+
+    def show(sample: zenoh.Sample) -> None:
         payload = bytes(sample.payload.to_bytes())
         stamp_ns, seq, source, value = struct.unpack("<QQQd", payload)
         attachment = bytes(sample.attachment.to_bytes()) if sample.attachment else b""
