@@ -63,7 +63,6 @@ impl PlaceArgs {
     /// that has nodes.
     pub fn local_nodes(&self, t: &Topology) -> anyhow::Result<Topology> {
         let mut used: Vec<&str> = t.nodes.iter().map(|n| n.host.as_str()).collect();
-        used.dedup();
         used.sort_unstable();
         used.dedup();
         let host = match (&self.host, used.as_slice()) {

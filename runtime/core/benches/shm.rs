@@ -15,56 +15,19 @@
 //!
 //! The measuring process is pinned to CPU 0 and the echo processes to CPU 1.
 
+mod common;
+
+use common::*;
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
 use runtime_core::Message;
-use runtime_core::message::{Blob, Header};
+use runtime_core::message::Blob;
 use runtime_core::transport::shm::{Iceoryx2, TopicPlan};
-use runtime_core::transport::{InputMode, Receiver, TopicKey, Transport};
-
-runtime_core::message! {
-    /// 64 bytes.
-    pub struct P64 = "bench.P64" { pub header: Header, pub data: [u64; 5] }
-}
-runtime_core::message! {
-    /// 1 KiB.
-    pub struct P1K = "bench.P1K" { pub header: Header, pub data: [[u64; 25]; 5] }
-}
-runtime_core::message! {
-    /// 16 KiB (plus the header).
-    pub struct P16K = "bench.P16K" { pub header: Header, pub data: [[[u64; 32]; 32]; 2] }
-}
-runtime_core::message! {
-    /// 64 KiB (plus the header).
-    pub struct P64K = "bench.P64K" { pub header: Header, pub data: [[[u64; 32]; 32]; 8] }
-}
+use runtime_core::transport::{InputMode, Receiver, Transport};
 
 const ROLE: &str = "RT_SHM_BENCH_ROLE";
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    sorted[((sorted.len() as f64 - 1.0) * p).round() as usize]
-}
-
-struct Stats {
-    p50: f64,
-    p99: f64,
-    p999: f64,
-}
-
-fn stats(mut v: Vec<f64>) -> Stats {
-    v.sort_by(f64::total_cmp);
-    Stats {
-        p50: percentile(&v, 0.5),
-        p99: percentile(&v, 0.99),
-        p999: percentile(&v, 0.999),
-    }
-}
-
-fn key(run: &str, port: &str) -> TopicKey {
-    TopicKey::new(run, "bench", port)
-}
 
 fn transport(name: &str, subscribers: usize) -> Iceoryx2 {
     Iceoryx2::builder(name)
@@ -74,21 +37,6 @@ fn transport(name: &str, subscribers: usize) -> Iceoryx2 {
         })
         .build()
         .expect("iceoryx2 transport")
-}
-
-fn spin<T>(mut f: impl FnMut() -> Option<T>) -> T {
-    let deadline = Instant::now() + Duration::from_secs(20);
-    let mut n = 0u32;
-    loop {
-        if let Some(v) = f() {
-            return v;
-        }
-        n += 1;
-        if n.is_multiple_of(64) {
-            std::thread::yield_now();
-            assert!(Instant::now() < deadline, "no answer within 20 s");
-        }
-    }
 }
 
 fn spawn(role: &str, args: &[String]) -> Child {
@@ -244,49 +192,6 @@ fn echo_main(role: &str, args: &[String]) {
 
 // ---- throughput: a burst into a sink process ----------------------------------------------
 
-fn now_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes one timespec through a valid pointer.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
-/// Counts what arrives until `last` arrives or nothing came for 300 ms; returns (received,
-/// ns from the first to the last).
-fn count_burst(mut next: impl FnMut() -> Option<u64>, last: u64) -> (u64, u64) {
-    let (mut got, mut first, mut end) = (0u64, 0u64, 0u64);
-    let mut idle = Instant::now();
-    loop {
-        match next() {
-            Some(seq) => {
-                let t = now_ns();
-                if got == 0 {
-                    first = t;
-                }
-                got += 1;
-                end = t;
-                idle = Instant::now();
-                if seq == last {
-                    break;
-                }
-            }
-            None => {
-                if got > 0 && idle.elapsed() > Duration::from_millis(300) {
-                    break;
-                }
-                if got == 0 && idle.elapsed() > Duration::from_secs(20) {
-                    break;
-                }
-                std::hint::spin_loop();
-            }
-        }
-    }
-    (got, end.saturating_sub(first))
-}
-
 fn sink_ours<M: Message>(run: &str, count: u64) {
     let t = transport("sink-ours", 16);
     let mut rx = t
@@ -390,17 +295,7 @@ fn burst_raw<M: Message>(role: &str, count: u64) -> (u64, f64) {
 fn throughput<M: Message>(label: &str, role: &str, count: u64) {
     let (og, ours) = burst_ours::<M>(&format!("sink-ours-{role}"), count);
     let (rg, raw) = burst_raw::<M>(&format!("sink-raw-{role}"), count);
-    let mb = |rate: f64| rate * size_of::<M>() as f64 / 1e6;
-    println!(
-        "| {label:<8} | {:>10.0} | {:>8.1} | {:>6.1} % | {:>10.0} | {:>8.1} | {:>6.1} % | {:>5.2}× |",
-        ours,
-        mb(ours),
-        100.0 * og as f64 / count as f64,
-        raw,
-        mb(raw),
-        100.0 * rg as f64 / count as f64,
-        ours / raw
-    );
+    throughput_row(label, size_of::<M>(), count, (og, ours), (rg, raw));
 }
 
 // ---- the measuring process -----------------------------------------------------------------
@@ -585,20 +480,6 @@ fn reap(children: Vec<Child>) {
     }
 }
 
-fn latency_row(name: &str, ours: Vec<f64>, raw: Vec<f64>) {
-    let (o, r) = (stats(ours), stats(raw));
-    println!(
-        "| {name:<22} | {:>8.2} | {:>8.2} | {:>8.2} | {:>8.2} | {:>8.2} | {:>8.2} | {:>5.2}× |",
-        o.p50,
-        o.p99,
-        o.p999,
-        r.p50,
-        r.p99,
-        r.p999,
-        o.p50 / r.p50
-    );
-}
-
 /// Alternates the two sides in three parts, so that drift on a shared machine hits both alike.
 fn fixed<M: Message>(label: &str, role: &str, rounds: u64, fan: usize) {
     let (mut ours, mut raw) = (Vec::new(), Vec::new());
@@ -608,17 +489,6 @@ fn fixed<M: Message>(label: &str, role: &str, rounds: u64, fan: usize) {
     }
     let name = format!("{label} ({} B), {fan} sub", size_of::<M>());
     latency_row(&name, ours, raw);
-}
-
-/// Pins this process to `cpu` (where permitted), so that the two ends of a ping-pong do not
-/// share a core by chance: the same for both sides of each comparison.
-fn pin(cpu: usize) {
-    // SAFETY: cpu_set_t is plain data; sched_setaffinity reads it for this process.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set);
-    }
 }
 
 fn main() {
@@ -634,10 +504,7 @@ fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let rounds = if quick { 2_000 } else { 20_000 };
     println!("one-way latency across processes, µs (half a ping-pong; both sides poll)\n");
-    println!(
-        "| payload                | ours p50 | ours p99 | ours p99.9 | raw p50 | raw p99 | raw p99.9 | p50 ratio |"
-    );
-    println!("|---|---:|---:|---:|---:|---:|---:|---:|");
+    println!("{LATENCY_HEADER}");
     fixed::<P64>("64 B", "64", rounds, 1);
     fixed::<P1K>("1 KiB", "1k", rounds, 1);
     fixed::<P16K>("16 KiB", "16k", rounds, 1);
@@ -664,10 +531,7 @@ fn main() {
     throughput::<P16K>("16 KiB", "16k", burst / 4);
     throughput::<P64K>("64 KiB", "64k", burst / 10);
     println!("\nfan-out: time until every subscriber has answered, halved, µs\n");
-    println!(
-        "| payload                | ours p50 | ours p99 | ours p99.9 | raw p50 | raw p99 | raw p99.9 | p50 ratio |"
-    );
-    println!("|---|---:|---:|---:|---:|---:|---:|---:|");
+    println!("{LATENCY_HEADER}");
     for fan in [1, 4, 16] {
         let n = (rounds / fan as u64).max(200);
         fixed::<P64>("64 B", "64", n, fan);

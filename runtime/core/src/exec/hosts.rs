@@ -113,6 +113,18 @@ pub fn session_config(
         HostMode::Peer => Mode::Peer,
         HostMode::Router => Mode::Router,
     };
+    secure(&mut config, topology, host, certificates);
+    Some(config)
+}
+
+/// Adds `host`'s certificates and the topology's access control to `config`, if the topology
+/// has a `security:` section.
+fn secure(
+    config: &mut SessionConfig,
+    topology: &Topology,
+    host: &str,
+    certificates: Option<&Path>,
+) {
     if let Some(sec) = &topology.security {
         let dir = certificates.unwrap_or(&sec.certificates);
         config.tls = Some(TlsFiles {
@@ -122,7 +134,6 @@ pub fn session_config(
         });
         config.access_control = Some(access_control(topology));
     }
-    Some(config)
 }
 
 /// The host whose `runtime up` coordinates a deterministic run: that of the first node.
@@ -144,15 +155,7 @@ pub fn coordinator_config(
         .flat_map(|n| listen_endpoints(topology, &n.name))
         .collect();
     let mut config = SessionConfig::peer(Vec::new(), connect);
-    if let Some(sec) = &topology.security {
-        let dir = certificates.unwrap_or(&sec.certificates);
-        config.tls = Some(TlsFiles {
-            ca: dir.join("ca.pem"),
-            cert: dir.join(format!("{host}.pem")),
-            key: dir.join(format!("{host}.key")),
-        });
-        config.access_control = Some(access_control(topology));
-    }
+    secure(&mut config, topology, host, certificates);
     config
 }
 

@@ -10,7 +10,7 @@
 
 use std::io::{Read, Write};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, channel};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::Duration;
 
@@ -61,7 +61,7 @@ pub fn node_end(
         let (tx, lines) = channel::<Line>();
         let greeted: Arc<(Mutex<bool>, Condvar)> = Arc::default();
         let flag = Arc::clone(&greeted);
-        let feed = Mutex::new(tx.clone());
+        let feed = tx.clone();
         let commands = session
             .declare_subscriber(cmd)
             .callback(move |s| {
@@ -72,20 +72,16 @@ pub fn node_end(
                     *lock.lock().unwrap_or_else(|p| p.into_inner()) = true;
                     cv.notify_all();
                 }
-                let _ = feed
-                    .lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .send(Some(line));
+                let _ = feed.send(Some(line));
             })
             .wait()
             .map_err(zerr)?;
-        let gone = Mutex::new(tx);
         let watch = session
             .liveliness()
             .declare_subscriber(format!("rt/{topology}/@coordinator"))
             .callback(move |s| {
                 if s.kind() == SampleKind::Delete {
-                    let _ = gone.lock().unwrap_or_else(|p| p.into_inner()).send(None);
+                    let _ = tx.send(None);
                 }
             })
             .wait()
@@ -177,20 +173,16 @@ impl RemoteNode {
     pub fn open(session: &zenoh::Session, topology: &str, node: &str) -> Result<Self, String> {
         let (cmd, reply) = keys(topology, node);
         let (tx, lines) = channel::<Line>();
-        let feed: Mutex<Sender<Line>> = Mutex::new(tx.clone());
+        let feed = tx.clone();
         let replies = session
             .declare_subscriber(reply)
             .callback(move |s| {
                 if let Ok(line) = s.payload().try_to_string() {
-                    let _ = feed
-                        .lock()
-                        .unwrap_or_else(|p| p.into_inner())
-                        .send(Some(line.into_owned()));
+                    let _ = feed.send(Some(line.into_owned()));
                 }
             })
             .wait()
             .map_err(zerr)?;
-        let gone = Mutex::new(tx);
         let seen = AtomicBool::new(false);
         let watch = session
             .liveliness()
@@ -198,7 +190,7 @@ impl RemoteNode {
             .callback(move |s| match s.kind() {
                 SampleKind::Put => seen.store(true, Ordering::Relaxed),
                 SampleKind::Delete if seen.load(Ordering::Relaxed) => {
-                    let _ = gone.lock().unwrap_or_else(|p| p.into_inner()).send(None);
+                    let _ = tx.send(None);
                 }
                 SampleKind::Delete => {}
             })

@@ -124,8 +124,6 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 /// Counters of what a zenoh transport refused or lost.
 #[derive(Default)]
 struct Counters {
-    sent: AtomicU64,
-    received: AtomicU64,
     rejected: AtomicU64,
     warned: AtomicBool,
 }
@@ -217,16 +215,6 @@ impl Zenoh {
     /// The zenoh session (liveliness, status, lockstep control use it too).
     pub fn session(&self) -> &zenoh::Session {
         &self.inner.session
-    }
-
-    /// Samples published so far.
-    pub fn sent(&self) -> u64 {
-        self.inner.counters.sent.load(Ordering::Acquire)
-    }
-
-    /// Samples received and passed on to local inputs so far (replays not counted).
-    pub fn received(&self) -> u64 {
-        self.inner.counters.received.load(Ordering::Acquire)
     }
 
     /// Samples discarded because of a wrong type, length or attachment.
@@ -377,7 +365,7 @@ impl Zenoh {
                 let reply = query
                     .reply(query.key_expr().clone(), payload)
                     .encoding(answer_encoding.clone())
-                    .attachment(att.to_bytes().to_vec())
+                    .attachment(ZBytes::from(att.to_bytes()))
                     .wait();
                 if let Err(e) = reply {
                     tracing::debug!("zenoh: could not answer a join query: {e}");
@@ -395,7 +383,6 @@ impl Zenoh {
             seq: 0,
             topic_sent,
             tap: self.inner.tap.clone(),
-            counters: Arc::clone(&self.inner.counters),
         })
     }
 }
@@ -450,11 +437,11 @@ impl<T> Intake<T> {
             return;
         };
         self.last = (att.publisher, att.seq);
-        if self.feed.send(&value).is_ok() && !att.replay {
-            self.counters.received.fetch_add(1, Ordering::Release);
-            if let Some(r) = &self.received {
-                r.fetch_add(1, Ordering::Release);
-            }
+        if self.feed.send(&value).is_ok()
+            && !att.replay
+            && let Some(r) = &self.received
+        {
+            r.fetch_add(1, Ordering::Release);
         }
     }
 }
@@ -470,7 +457,6 @@ struct ZenohSender {
     seq: u64,
     topic_sent: Arc<AtomicU64>,
     tap: Option<Arc<dyn Tap>>,
-    counters: Arc<Counters>,
 }
 
 impl ZenohSender {
@@ -484,10 +470,9 @@ impl ZenohSender {
         *lock(&self.last) = Some((payload.clone(), self.seq));
         self.publisher
             .put(payload)
-            .attachment(att.to_bytes().to_vec())
+            .attachment(ZBytes::from(att.to_bytes()))
             .wait()
             .map_err(|e| backend(&self.key, e))?;
-        self.counters.sent.fetch_add(1, Ordering::Release);
         self.topic_sent.fetch_add(1, Ordering::Release);
         Ok(())
     }

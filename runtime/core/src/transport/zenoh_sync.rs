@@ -102,6 +102,14 @@ impl Zenoh {
         }
     }
 
+    /// Samples published so far.
+    pub fn sent(&self) -> u64 {
+        lock(&self.inner.sync.sent)
+            .values()
+            .map(|n| n.load(Ordering::Acquire))
+            .sum()
+    }
+
     /// Samples published so far, per topic.
     pub fn sent_by_topic(&self) -> Vec<(TopicKey, u64)> {
         let mut out: Vec<(TopicKey, u64)> = lock(&self.inner.sync.sent)
