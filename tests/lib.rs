@@ -164,8 +164,28 @@ pub fn test_registry() -> Registry {
     r.register::<Ticker>("test.ticker", "publishes its tick count")
         .register::<Echo>("test.echo", "echoes its input")
         .register::<Faulty>("test.faulty", "fails and panics")
-        .register::<StopMarker>("test.stop_marker", "publishes 42 from its stop hook");
+        .register::<StopMarker>("test.stop_marker", "publishes 42 from its stop hook")
+        .register::<Sipper>("test.sipper", "takes one queued message per tick");
     r
+}
+
+/// Takes one message per tick from a queue of four, so a faster publisher overflows it.
+pub struct Sipper {
+    input: Input<Scalar>,
+}
+
+impl Actor for Sipper {
+    type Params = NoParams;
+    const PORTS: &'static [PortSpec] = &[PortSpec::queue::<Scalar>("input", 4, "values")];
+    fn build(_: NoParams, ports: &mut Ports) -> Result<Self, BuildError> {
+        Ok(Self {
+            input: ports.input("input")?,
+        })
+    }
+    fn tick(&mut self, _ctx: &mut Context) -> Result<(), ActorError> {
+        let _ = self.input.recv();
+        Ok(())
+    }
 }
 
 /// Publishes 42 from its stop hook, so tests can see that stop hooks ran.

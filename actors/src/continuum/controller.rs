@@ -181,10 +181,12 @@ impl Actor for Controller {
                         MODEL_KINDS[slot].name(),
                         self.versions[slot]
                     );
+                    ctx.swapped();
                 }
                 Err(e) => {
                     self.refused += 1;
                     tracing::warn!("controller: refused weights: {e}");
+                    ctx.refused(&format_args!("refused weights: {e}"));
                 }
             }
             changed = true;

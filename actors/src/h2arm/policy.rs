@@ -160,12 +160,14 @@ impl Actor for Policy {
             match self.take_offer(&blob) {
                 Ok((i, v)) => {
                     tracing::info!(model = %self.slots[i].spec.name, version = v, "policy weights loaded");
+                    ctx.swapped();
                     self.status_dirty = true;
                 }
                 Err(reason) => {
                     self.refused += 1;
                     self.status_dirty = true;
                     tracing::warn!("weight offer refused: {reason}");
+                    ctx.refused(&format_args!("weight offer refused: {reason}"));
                 }
             }
         }

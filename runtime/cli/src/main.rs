@@ -10,6 +10,7 @@ mod lockstep;
 mod logging;
 mod messages;
 mod plot;
+mod status;
 mod summary;
 mod supervisor;
 
@@ -97,6 +98,9 @@ enum Command {
         #[command(flatten)]
         place: hosts::PlaceArgs,
     },
+    /// Show the live status of running topologies: each actor's rate, tick p50/p99/max,
+    /// deadline misses, queue drops, swaps and last error.
+    Status(status::StatusArgs),
     /// List the actor kinds, with their ports and parameters.
     Kinds {
         /// Show only this kind.
@@ -271,6 +275,20 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let code = run_node(&t, &node, &run, interrupt, recorder.clone());
             finish_recording(recorder, record.as_deref())?;
             return code;
+        }
+        Command::Status(args) => {
+            let topology = match &args.file {
+                Some(file) => {
+                    let Some(mut t) = load(file)? else {
+                        return Ok(ExitCode::FAILURE);
+                    };
+                    override_identity(&mut t, None, args.name.as_deref())?;
+                    args.place.apply(&mut t)?;
+                    Some(t)
+                }
+                None => None,
+            };
+            return status::run(&args, topology.as_ref(), &install_ctrlc()?);
         }
         Command::Kinds { name } => {
             let registry = actors::registry();
@@ -665,6 +683,7 @@ fn run_node(
         }),
         replay: None,
         certificates: run.certs.clone(),
+        status: true,
     };
     if lockstep {
         let host = runtime_core::topology::hosts::host_of(t, node).unwrap_or_default();
@@ -725,6 +744,7 @@ fn up(
             .into_iter()
             .map(|r| r as Arc<dyn runtime_core::transport::Tap>)
             .collect(),
+        status: true,
         ..Default::default()
     };
     let registry = actors::registry();

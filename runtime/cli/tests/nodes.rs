@@ -362,3 +362,62 @@ fn a_python_client_subscribes_to_a_running_topology() {
     );
     assert!(finish(child, &rx, &mut seen));
 }
+
+/// `runtime status` finds a running topology's three node processes over iceoryx2 and shows
+/// each actor's rate and tick times; once the run is over, it says the topology is not running.
+#[test]
+fn status_shows_every_node_of_a_running_topology() {
+    let name = format!("status-{}", std::process::id());
+    let (child, rx) = up(&name);
+    let mut seen = Vec::new();
+    wait_for(&rx, &mut seen, "nodes of");
+    std::thread::sleep(Duration::from_millis(1200));
+    let file = "topology/mass_spring_nodes.yaml";
+    let out = runtime(&["status", file, "--name", &name, "--json"]);
+    let json = stdout_of(&out);
+    let nodes: Vec<serde_json::Value> = json
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect();
+    let names: Vec<&str> = nodes.iter().filter_map(|n| n["node"].as_str()).collect();
+    assert_eq!(names, ["control", "monitor", "setpoint"], "{json}");
+    let control = &nodes[0];
+    let actor = |n: &str| {
+        control["actors"]
+            .as_array()
+            .and_then(|a| a.iter().find(|x| x["name"] == n))
+            .unwrap_or_else(|| panic!("no {n} in {control}"))
+    };
+    assert_eq!(actor("pid")["class"], "realtime");
+    assert!(
+        actor("plant")["ticks"].as_u64().unwrap_or(0) > 100,
+        "{control}"
+    );
+    assert!(
+        actor("plant")["rate_hz"].as_f64().unwrap_or(0.0) > 50.0,
+        "{control}"
+    );
+    assert!(actor("pid")["tick_p99_us"].as_f64().is_some(), "{control}");
+    assert_eq!(actor("sensor")["trigger"], "on truth");
+
+    // The table, for people: a header and a row per actor.
+    let table = stdout_of(&runtime(&["status", "--wait", "1"]));
+    assert!(
+        table.contains(&format!("{name} · node control on local")),
+        "{table}"
+    );
+    assert!(
+        table.contains("p99 µs") && table.contains("misses") && table.contains("swaps"),
+        "{table}"
+    );
+    assert!(
+        table.lines().any(|l| l.trim_start().starts_with("pid ")),
+        "{table}"
+    );
+
+    assert!(finish(child, &rx, &mut seen), "{}", seen.join("\n"));
+    let after = runtime(&["status", file, "--name", &name, "--wait", "1"]);
+    assert!(!after.status.success());
+    let text = String::from_utf8_lossy(&after.stdout);
+    assert!(text.contains("is not running"), "{text}");
+}

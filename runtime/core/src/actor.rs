@@ -17,6 +17,7 @@ use serde::de::DeserializeOwned;
 use crate::clock::{Clock, Time};
 use crate::metrics::Metrics;
 use crate::port::{BuildError, PortSpec, Ports};
+use crate::status::live::ActorLive;
 use crate::transport::TransportError;
 
 /// An actor kind's parameters: deserialized from the topology with unknown fields rejected
@@ -200,6 +201,7 @@ pub struct Context {
     ticks: u64,
     period: Option<Duration>,
     control: Arc<RunControl>,
+    live: Option<Arc<ActorLive>>,
 }
 
 impl Context {
@@ -223,7 +225,14 @@ impl Context {
             ticks: 0,
             period,
             control,
+            live: None,
         }
+    }
+
+    /// Counts this actor's swaps and refusals into `live` (the status of a run).
+    pub(crate) fn counting_into(mut self, live: Arc<ActorLive>) -> Self {
+        self.live = Some(live);
+        self
     }
 
     /// The actor's name in the topology.
@@ -272,6 +281,19 @@ impl Context {
     /// The run's wall-clock measurements, for reports only (see [`crate::metrics`]).
     pub fn metrics(&self) -> &Metrics {
         self.control.metrics()
+    }
+    /// Reports that the actor swapped in a new model or weights (shown by `runtime status`).
+    pub fn swapped(&self) {
+        if let Some(l) = &self.live {
+            l.swapped();
+        }
+    }
+    /// Reports that the actor refused an offer (weights, a model) and why; the reason becomes
+    /// its last error in `runtime status`. The actor keeps what it had.
+    pub fn refused(&self, reason: &dyn std::fmt::Display) {
+        if let Some(l) = &self.live {
+            l.refused(reason);
+        }
     }
     pub(crate) fn count_tick(&mut self) {
         self.ticks += 1;

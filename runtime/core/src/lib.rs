@@ -12,6 +12,7 @@
 //! - [`record`], [`report`]: recordings of topics to MCAP; reports (figures as data, tables).
 //! - [`clock`], [`trace`]: time as actors see it; the trace digest of deterministic runs.
 //! - [`metrics`]: wall-clock measurements for reports, kept out of messages.
+//! - [`status`]: live per-actor counters, published for `runtime status`.
 //! - [`graph`]: a topology as Graphviz DOT or Mermaid.
 
 // Lets `message!` name this crate as `runtime_core` both here and downstream.
@@ -27,6 +28,7 @@ pub mod port;
 pub mod record;
 pub mod registry;
 pub mod report;
+pub mod status;
 pub mod topology;
 pub mod trace;
 pub mod transport;

@@ -7,6 +7,7 @@
 //! source); an input keeps the last value it saw (sample-and-hold) whatever its mode.
 
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use crate::clock::Clock;
@@ -14,6 +15,7 @@ use crate::message::{
     BLOB_TYPE_NAME, Blob, Field, Header, Message, blob_json_schema, blob_to_json, json_schema,
     source_id, to_json,
 };
+use crate::status::live::ActorLive;
 use crate::transport::fabric::Fabric;
 use crate::transport::inproc::InProcess;
 use crate::transport::{InputMode, Receiver, Sender, TopicKey, Transport, TransportError, Wake};
@@ -248,6 +250,7 @@ pub struct Ports {
     wake: Option<Arc<dyn Wake>>,
     deferral: Option<Arc<Deferral>>,
     taken: Vec<&'static str>,
+    live: Option<Arc<ActorLive>>,
 }
 
 impl Ports {
@@ -272,6 +275,25 @@ impl Ports {
             wake,
             deferral,
             taken: Vec::new(),
+            live: None,
+        }
+    }
+
+    /// Counts the drops of the inputs taken from here into `live` (the status of a run).
+    pub(crate) fn counting_into(mut self, live: Arc<ActorLive>) -> Self {
+        self.live = Some(live);
+        self
+    }
+
+    fn input_from<T>(&self, rx: Option<Box<dyn Receiver<T>>>, mode: InputMode) -> Input<T> {
+        let drops = match (&self.live, mode, &rx) {
+            (Some(live), InputMode::Queue(_), Some(_)) => Some(live.drop_gauge()),
+            _ => None,
+        };
+        Input {
+            rx,
+            held: None,
+            drops,
         }
     }
 
@@ -356,7 +378,7 @@ impl Ports {
             Some(key) => Some(self.transport.subscriber::<M>(&key, spec.mode, wake)?),
             None => None,
         };
-        Ok(Input { rx, held: None })
+        Ok(self.input_from(rx, spec.mode))
     }
 
     /// Takes output `name` of message type `M`.
@@ -377,7 +399,7 @@ impl Ports {
             Some(key) => Some(self.transport.blob_subscriber(&key, spec.mode, wake)?),
             None => None,
         };
-        Ok(Input { rx, held: None })
+        Ok(self.input_from(rx, spec.mode))
     }
 
     /// Takes blob output `name`.
@@ -402,12 +424,19 @@ impl Ports {
 pub struct Input<T> {
     rx: Option<Box<dyn Receiver<T>>>,
     held: Option<T>,
+    /// Where the run's status reads this input's drop count (queue inputs).
+    drops: Option<Arc<AtomicU64>>,
 }
 
 impl<T: Clone> Input<T> {
     /// The next new message under the input's mode (queue: oldest first; latest: newest, once).
     pub fn recv(&mut self) -> Option<T> {
-        let m = self.rx.as_mut()?.try_recv()?;
+        let rx = self.rx.as_mut()?;
+        let m = rx.try_recv();
+        if let Some(d) = &self.drops {
+            d.store(rx.dropped(), Ordering::Relaxed);
+        }
+        let m = m?;
         self.held = Some(m.clone());
         Some(m)
     }

@@ -186,6 +186,7 @@ pub fn access_control(topology: &Topology) -> Value {
             format!("rt/{name}/@node/*"),
             format!("rt/{name}/@lockstep/**"),
             format!("rt/{name}/@coordinator"),
+            format!("rt/{name}/@status/*"),
         ],
     })];
     let subjects: Vec<Value> = hosts

@@ -22,12 +22,14 @@ use std::fmt;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use crate::actor::{ActorError, Context, DynActor, RunControl};
 use crate::clock::Clock;
 use crate::port::{BuildError, Deferral, InputWiring, Ports};
 use crate::registry::Registry;
+use crate::status::live::ActorLive;
+use crate::status::{Board, BoardActor, StatusPublisher};
 use crate::topology::{ActorSpec, ExecClass, Topology, Trigger};
 use crate::transport::fabric::Fabric;
 use crate::transport::{Tap, TopicKey, Wake};
@@ -49,6 +51,8 @@ pub struct RunOptions {
     pub replay: Option<Arc<replay::Replay>>,
     /// Certificate folder for links between hosts, instead of the one the file names.
     pub certificates: Option<std::path::PathBuf>,
+    /// Publish the actors' live status for `runtime status` (see [`crate::status`]).
+    pub status: bool,
 }
 
 impl RunOptions {
@@ -139,9 +143,12 @@ pub struct ActorStats {
     pub errors: u64,
     /// Periods skipped because a tick (or the machine) ran late, or a busy async actor.
     pub overruns: u64,
+    /// Ticks of a periodic actor that ended after its next period had begun (wall clock).
+    pub deadline_misses: u64,
     /// Whether a panic disabled it.
     pub panicked: bool,
-    /// Longest tick (wall clock only; zero in deterministic mode).
+    /// Longest tick, measured on the wall clock (in deterministic mode too: it is reported,
+    /// never published, so the trace stays the same).
     pub max_tick: Duration,
 }
 
@@ -172,18 +179,19 @@ impl fmt::Display for RunReport {
         )?;
         writeln!(
             f,
-            "{:<20} {:<9} {:>10} {:>7} {:>9} {:>12}",
-            "actor", "class", "ticks", "errors", "overruns", "max tick µs"
+            "{:<20} {:<9} {:>10} {:>7} {:>9} {:>7} {:>12}",
+            "actor", "class", "ticks", "errors", "overruns", "misses", "max tick µs"
         )?;
         for a in &self.actors {
             writeln!(
                 f,
-                "{:<20} {:<9} {:>10} {:>7} {:>9} {:>12.1}{}",
+                "{:<20} {:<9} {:>10} {:>7} {:>9} {:>7} {:>12.1}{}",
                 a.name,
                 a.class,
                 a.ticks,
                 a.errors,
                 a.overruns,
+                a.deadline_misses,
                 a.max_tick.as_secs_f64() * 1e6,
                 if a.panicked {
                     "  (panicked, disabled)"
@@ -206,41 +214,53 @@ pub(crate) struct Instance {
     pub actor: Box<dyn DynActor>,
     pub ctx: Context,
     pub deferral: Option<Arc<Deferral>>,
-    pub stats: ActorStats,
+    /// Its counters, shared with the status publisher.
+    pub live: Arc<ActorLive>,
+    /// Whether a panic disabled it.
+    panicked: bool,
+    /// Tick errors so far (for quieting the log).
+    errors: u64,
     /// The episode this actor was last reset for.
     pub episode: u64,
 }
 
 impl Instance {
-    /// Runs one tick, counting errors and containing panics. Returns false if the actor is
-    /// (now) disabled.
+    /// Runs one tick, counting errors and its wall-clock duration and containing panics.
+    /// Returns false if the actor is (now) disabled.
     pub fn tick(&mut self) -> bool {
-        if self.stats.panicked {
+        if self.panicked {
             return false;
         }
         let episode = self.ctx.episode();
         if episode != self.episode {
             self.episode = episode;
             self.reset();
+            if self.panicked {
+                return false;
+            }
         }
+        let started = Instant::now();
         let (actor, ctx) = (&mut self.actor, &mut self.ctx);
         match catch_unwind(AssertUnwindSafe(|| actor.tick(ctx))) {
             Ok(Ok(())) => {}
             Ok(Err(e)) => {
-                self.stats.errors += 1;
-                if self.stats.errors <= 5 {
+                self.errors += 1;
+                self.live.tick_failed(&e);
+                if self.errors <= 5 {
                     tracing::warn!(actor = %self.spec.name, "tick failed: {e}");
-                } else if self.stats.errors == 6 {
+                } else if self.errors == 6 {
                     tracing::warn!(actor = %self.spec.name, "tick failed again; further errors are only counted");
                 }
             }
             Err(_) => {
                 tracing::error!(actor = %self.spec.name, "tick panicked; the actor is disabled for the rest of the run");
-                self.stats.panicked = true;
+                self.panicked = true;
+                self.live
+                    .disable("tick panicked; disabled for the rest of the run");
                 return false;
             }
         }
-        self.stats.ticks += 1;
+        self.live.tick_done(started.elapsed());
         self.ctx.count_tick();
         true
     }
@@ -249,7 +269,9 @@ impl Instance {
         let (actor, ctx) = (&mut self.actor, &mut self.ctx);
         if catch_unwind(AssertUnwindSafe(|| actor.reset(ctx))).is_err() {
             tracing::error!(actor = %self.spec.name, "reset panicked; the actor is disabled");
-            self.stats.panicked = true;
+            self.panicked = true;
+            self.live
+                .disable("reset panicked; disabled for the rest of the run");
         }
     }
 
@@ -259,6 +281,54 @@ impl Instance {
             tracing::error!(actor = %self.spec.name, "stop hook panicked");
         }
     }
+
+    /// What it did, for the run's report.
+    pub fn stats(&self) -> ActorStats {
+        let c = self.live.counters();
+        ActorStats {
+            name: self.spec.name.clone(),
+            class: self.spec.class.to_string(),
+            ticks: c.ticks,
+            errors: c.errors,
+            overruns: c.overruns,
+            deadline_misses: c.deadline_misses,
+            panicked: self.panicked,
+            max_tick: self.live.tick_times().max(),
+        }
+    }
+}
+
+/// Starts publishing the status of `actors` (this process's), if `options` ask for it.
+pub(crate) fn publish_status(
+    topology: &Topology,
+    options: &RunOptions,
+    clock: &'static str,
+    actors: &[Instance],
+    transport: &Fabric,
+) -> Option<StatusPublisher> {
+    if !options.status {
+        return None;
+    }
+    let node = options.node.as_deref();
+    let host = node
+        .and_then(|n| crate::topology::hosts::host_of(topology, n))
+        .or_else(|| topology.hosts.first().map(|h| h.name.as_str()))
+        .unwrap_or("local");
+    let board = Board {
+        topology: topology.name.clone(),
+        node: node.unwrap_or("main").to_owned(),
+        host: host.to_owned(),
+        clock,
+        started: Instant::now(),
+        actors: actors
+            .iter()
+            .map(|i| BoardActor::new(&i.spec, Arc::clone(&i.live)))
+            .collect(),
+    };
+    Some(StatusPublisher::start(
+        board,
+        transport.zenoh().map(|z| z.session()),
+    ))
 }
 
 /// Builds the actors of `topology` that run in this process (all, or those of `node`) on
@@ -308,6 +378,7 @@ pub(crate) fn build_actors(
         }
         let deferral =
             (defer_async && spec.class == ExecClass::Async).then(|| Arc::new(Deferral::default()));
+        let live = Arc::new(ActorLive::default());
         let wake = wake_for(index, spec);
         let mut ports = Ports::new(
             &topology.name,
@@ -318,7 +389,8 @@ pub(crate) fn build_actors(
             clock.clone(),
             wake,
             deferral.clone(),
-        );
+        )
+        .counting_into(Arc::clone(&live));
         let built = match replay.and_then(|r| r.build(spec, kind, &mut ports)) {
             Some(stand_in) => stand_in,
             None => kind.build(&spec.params, &mut ports),
@@ -338,14 +410,13 @@ pub(crate) fn build_actors(
                 clock.clone(),
                 period,
                 Arc::clone(control),
-            ),
+            )
+            .counting_into(Arc::clone(&live)),
             actor,
             deferral,
-            stats: ActorStats {
-                name: spec.name.clone(),
-                class: spec.class.to_string(),
-                ..Default::default()
-            },
+            live,
+            panicked: false,
+            errors: 0,
             episode: control.episode(),
             spec: spec.clone(),
         });

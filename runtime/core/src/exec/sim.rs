@@ -77,6 +77,8 @@ pub(crate) struct SimCore {
     /// delivered (as on the wall clock, where a running tick finishes), then the run ends.
     pub stopping: Option<StopReason>,
     pub digest: Arc<TraceDigest>,
+    /// Publishes the actors' status while the run lasts (when asked for).
+    _status: Option<crate::status::StatusPublisher>,
 }
 
 impl SimCore {
@@ -114,6 +116,7 @@ impl SimCore {
             options.replay.as_deref(),
         )?;
         let n = actors.len();
+        let status = super::publish_status(topology, options, "sim", &actors, &transport);
         let mut core = Self {
             actors,
             queue: BinaryHeap::new(),
@@ -127,6 +130,7 @@ impl SimCore {
             now: Time::ZERO,
             stopping: None,
             digest,
+            _status: status,
         };
         for i in 0..n {
             if let Trigger::Rate { offset, .. } = core.actors[i].spec.trigger {
@@ -218,7 +222,7 @@ impl SimCore {
                 if self.busy[i] {
                     match event {
                         Event::Trigger => self.rerun[i] = true,
-                        _ => actor.stats.overruns += 1,
+                        _ => actor.live.add_overruns(1),
                     }
                 } else if is_async {
                     let deferral = actor.deferral.clone();
@@ -262,7 +266,7 @@ impl SimCore {
         RunReport {
             elapsed: self.now.since(Time::ZERO),
             stop,
-            actors: self.actors.into_iter().map(|a| a.stats).collect(),
+            actors: self.actors.iter().map(Instance::stats).collect(),
             digest: Some(self.digest.hex()),
             messages: self.digest.messages(),
             metrics: self.control.metrics().all(),

@@ -107,6 +107,7 @@ pub fn run(
         false,
         options.replay.as_deref(),
     )?;
+    let _status = super::publish_status(topology, options, "wall", &actors, &transport);
     if let Some(ready) = &options.on_ready {
         ready();
     }
@@ -188,18 +189,11 @@ pub fn run(
     Ok(RunReport {
         elapsed,
         stop,
-        actors: finished.into_iter().map(|(_, i)| i.stats).collect(),
+        actors: finished.iter().map(|(_, i)| i.stats()).collect(),
         digest: None,
         messages: 0,
         metrics: control.metrics().all(),
     })
-}
-
-fn timed_tick(inst: &mut Instance) -> bool {
-    let t0 = Instant::now();
-    let alive = inst.tick();
-    inst.stats.max_tick = inst.stats.max_tick.max(t0.elapsed());
-    alive
 }
 
 fn thread_loop(
@@ -216,14 +210,18 @@ fn thread_loop(
             let mut deadline = inst.ctx.clock().start_instant() + *offset;
             sleep_until(deadline, &control);
             while !control.stop_requested() {
-                if !timed_tick(&mut inst) {
+                if !inst.tick() {
                     break;
                 }
                 deadline += period;
                 let now = Instant::now();
+                if now > deadline {
+                    // The tick ended after the next period began.
+                    inst.live.deadline_missed();
+                }
                 if now > deadline + period {
                     let behind = now.duration_since(deadline).as_nanos() / period.as_nanos().max(1);
-                    inst.stats.overruns += behind as u64;
+                    inst.live.add_overruns(behind as u64);
                     deadline += period * behind as u32;
                 }
                 sleep_until(deadline, &control);
@@ -233,7 +231,7 @@ fn thread_loop(
             let _ = wake.thread.set(thread::current());
             while !control.stop_requested() {
                 if wake.pending.swap(false, Ordering::AcqRel) {
-                    if !timed_tick(&mut inst) {
+                    if !inst.tick() {
                         break;
                     }
                 } else {
@@ -286,7 +284,7 @@ async fn async_loop(
             continue;
         }
         match tokio::task::spawn_blocking(move || {
-            let alive = timed_tick(&mut inst);
+            let alive = inst.tick();
             (inst, alive)
         })
         .await

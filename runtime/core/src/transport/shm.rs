@@ -232,7 +232,7 @@ impl Iceoryx2Builder {
     }
 }
 
-fn quiet_iceoryx2_logs() {
+pub(crate) fn quiet_iceoryx2_logs() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| set_log_level_from_env_or(LogLevel::Error));
 }
