@@ -52,8 +52,11 @@ pub fn run(
     let name = topology.map(|t| t.name.as_str());
     loop {
         let mut found = discover::local(name, wait).map_err(anyhow::Error::msg)?;
-        if let (Some((session, _)), Some(t)) = (&remote, topology) {
-            found.merge(discover::remote(session, &t.name, wait));
+        if let (Some(r), Some(t)) = (&remote, topology) {
+            // This host's nodes from shared memory, the other hosts' over the network (two
+            // "hosts" on one machine, network namespaces, share /dev/shm).
+            found.nodes.retain(|n| n.host == r.here);
+            found.merge(discover::remote(&r.session, &t.name, wait));
         }
         if args.json {
             for n in &found.nodes {
@@ -66,7 +69,7 @@ pub fn run(
             }
             print!(
                 "{}",
-                render(&found, topology, remote.as_ref().map(|r| &r.1))
+                render(&found, topology, remote.as_ref().map(|r| &r.others))
             );
         }
         if !args.watch || interrupt.load(Ordering::Relaxed) {
@@ -83,12 +86,19 @@ pub fn run(
     }
 }
 
-/// A session that reaches every node of the other hosts, and the hosts it asks; `None` when
-/// the topology's nodes are all on this host.
-fn remote_session(
-    t: &Topology,
-    place: &PlaceArgs,
-) -> anyhow::Result<Option<(zenoh::Session, Vec<String>)>> {
+/// How the other hosts of a topology are asked.
+struct Remote {
+    /// A session that reaches every node of the other hosts.
+    session: zenoh::Session,
+    /// This host.
+    here: String,
+    /// The hosts asked.
+    others: Vec<String>,
+}
+
+/// The session to the other hosts' nodes; `None` when the topology's nodes are all on this
+/// host.
+fn remote_session(t: &Topology, place: &PlaceArgs) -> anyhow::Result<Option<Remote>> {
     let mut hosts_used: Vec<&str> = t.nodes.iter().map(|n| n.host.as_str()).collect();
     hosts_used.sort_unstable();
     hosts_used.dedup();
@@ -118,7 +128,11 @@ fn remote_session(
         .context("opening a zenoh session to the other hosts")?;
     // Give the links to the other hosts a moment to come up before asking.
     std::thread::sleep(Duration::from_millis(300));
-    Ok(Some((session, others)))
+    Ok(Some(Remote {
+        session,
+        here,
+        others,
+    }))
 }
 
 /// The table `runtime status` prints.

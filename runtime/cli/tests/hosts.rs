@@ -121,6 +121,36 @@ impl Lab {
     }
 }
 
+impl Lab {
+    /// `runtime status FILE --host HOST --certs CERTS --json` inside namespace `side`, parsed.
+    fn status(&self, side: char, file: &Path, host: &str, certs: &Path) -> Vec<serde_json::Value> {
+        let out = Command::new("ip")
+            .args([
+                "netns",
+                "exec",
+                &self.ns(side),
+                env!("CARGO_BIN_EXE_runtime"),
+                "status",
+            ])
+            .arg(file)
+            .args(["--host", host, "--json", "--certs"])
+            .arg(certs)
+            .current_dir(&self.dir)
+            .output()
+            .expect("runtime status");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "runtime status failed:\n{stdout}{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        stdout
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+            .collect()
+    }
+}
+
 impl Drop for Lab {
     fn drop(&mut self) {
         lab_script(&["destroy", &self.name]);
@@ -210,8 +240,31 @@ fn two_hosts_exchange_messages_over_mutual_tls() {
     let certs = lab.certs(&file, "certs");
     let mut far = lab.up('b', &file, "lab", &certs, &[]);
     let mut robot = lab.up('a', &file, "robot", &certs, &[]);
+    robot.wait_for("remote node `monitor` on host `lab` connected", 1);
+    let status = lab.status('a', &file, "robot", &certs);
     assert!(robot.finish(), "robot host failed:\n{}", robot.log());
     assert!(far.finish(), "lab host failed:\n{}", far.log());
+    // `runtime status` on the robot: its own node over iceoryx2, the lab's over zenoh (TLS,
+    // access control).
+    let seen: Vec<(&str, &str, &str)> = status
+        .iter()
+        .map(|n| {
+            let s = |k: &str| n[k].as_str().unwrap_or("?");
+            (s("node"), s("host"), s("via"))
+        })
+        .collect();
+    assert_eq!(
+        seen,
+        [
+            ("control", "robot", "iceoryx2"),
+            ("monitor", "lab", "zenoh"),
+            ("setpoint", "lab", "zenoh")
+        ],
+        "{status:?}"
+    );
+    let setpoint = &status[2]["actors"][0];
+    assert_eq!(setpoint["name"], "setpoint");
+    assert!(setpoint["ticks"].as_u64().unwrap_or(0) > 0, "{setpoint}");
     for node in ["setpoint", "monitor"] {
         let joined = format!("remote node `{node}` on host `lab` connected");
         assert!(robot.saw(&joined), "{joined}:\n{}", robot.log());
@@ -406,7 +459,7 @@ fn ticks(run: &Run, actor: &str) -> Option<(u64, u64)> {
     run.seen.iter().rev().find_map(|l| {
         let w: Vec<&str> = l.split_whitespace().collect();
         match w.as_slice() {
-            [name, _class, ticks, _errors, overruns, _max] if *name == actor => {
+            [name, _class, ticks, _errors, overruns, _misses, _max] if *name == actor => {
                 Some((ticks.parse().ok()?, overruns.parse().ok()?))
             }
             _ => None,
@@ -428,6 +481,15 @@ fn the_policy_keeps_ticking_while_the_trainer_link_is_down_and_takes_weights_aft
     let mut robot = lab.up('a', &file, "robot", &none, &[]);
     let loaded = "policy weights loaded";
     robot.wait_for(loaded, 3);
+    // Its status shows the swaps (over iceoryx2 here, the trainer's over zenoh).
+    let status = lab.status('a', &file, "robot", &none);
+    let policy = &status[0]["actors"][0];
+    assert_eq!(
+        (&status[0]["node"], &policy["name"]),
+        (&"control".into(), &"policy".into())
+    );
+    assert!(policy["swaps"].as_u64().unwrap_or(0) >= 3, "{policy}");
+    assert_eq!(status[1]["actors"][0]["name"], "weights", "{status:?}");
     lab_script(&["link", &lab.name, "down"]);
     let at_down = robot.drain_count(loaded);
     std::thread::sleep(Duration::from_secs(4));
