@@ -7,10 +7,12 @@
 //! Both use PyTorch's names for `nn.Sequential(Linear, ELU, Linear, ELU, …, Linear)`:
 //! `net.{2k}.weight` (`[out, in]`) and `net.{2k}.bias`. The batched form stores each weight
 //! transposed and zero-padded to a multiple of [`LANES`] outputs, so that its inner loop runs over
-//! whole SIMD registers held in place (const-generic accumulators, the sum over inputs split into
-//! two or four independent partial sums so a narrow layer does not wait on multiply–add
-//! latency). Where the CPU has AVX-512 or AVX2 + FMA the loop is compiled for them (selected at
-//! run time, so the binary runs anywhere).
+//! whole SIMD registers held in place: const-generic accumulators for a block of rows, so that
+//! each weight vector loaded feeds several rows and the rows' independent chains hide the
+//! multiply–add latency. Where the CPU has AVX-512 or AVX2 + FMA the loop is compiled for them
+//! (selected at run time, so the binary runs anywhere), with blocks sized to the register file.
+//! Each output is one chain of fused multiply–adds in input order whatever the block size, so
+//! every machine computes the same bits.
 
 use std::collections::HashMap;
 
@@ -150,7 +152,7 @@ impl Dense {
                 return;
             }
         }
-        self.forward_portable(rows, x, stride_in, row_bias, out, act);
+        self.forward_portable::<false>(rows, x, stride_in, row_bias, out, act);
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -164,7 +166,7 @@ impl Dense {
         out: &mut [f32],
         act: bool,
     ) {
-        self.forward_portable(rows, x, stride_in, row_bias, out, act);
+        self.forward_portable::<false>(rows, x, stride_in, row_bias, out, act);
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -178,11 +180,12 @@ impl Dense {
         out: &mut [f32],
         act: bool,
     ) {
-        self.forward_portable(rows, x, stride_in, row_bias, out, act);
+        self.forward_portable::<true>(rows, x, stride_in, row_bias, out, act);
     }
 
+    /// `WIDE`: 32 vector registers of 16 lanes (AVX-512), else 16 of 8 (AVX2) or fewer.
     #[inline(always)]
-    fn forward_portable(
+    fn forward_portable<const WIDE: bool>(
         &self,
         rows: usize,
         x: &[f32],
@@ -191,23 +194,33 @@ impl Dense {
         out: &mut [f32],
         act: bool,
     ) {
-        // Partial sums per width, measured on this machine's Xeon: enough independent
-        // accumulators to hide the multiply–add latency, few enough to stay in registers.
-        match self.output {
-            8 => self.rows_fixed::<8, 4>(rows, x, stride_in, row_bias, out, act),
-            16 => self.rows_fixed::<16, 4>(rows, x, stride_in, row_bias, out, act),
-            24 => self.rows_fixed::<24, 2>(rows, x, stride_in, row_bias, out, act),
-            32 => self.rows_fixed::<32, 2>(rows, x, stride_in, row_bias, out, act),
-            48 => self.rows_fixed::<48, 2>(rows, x, stride_in, row_bias, out, act),
-            64 => self.rows_fixed::<64, 4>(rows, x, stride_in, row_bias, out, act),
-            72 => self.rows_fixed::<72, 2>(rows, x, stride_in, row_bias, out, act),
-            128 => self.rows_fixed::<128, 2>(rows, x, stride_in, row_bias, out, act),
-            _ => self.rows_any(rows, x, stride_in, row_bias, out, act),
+        // Rows per block, so that the block's accumulators fill most of the vector registers
+        // (each weight vector loaded once feeds every row of the block); too narrow a
+        // machine for blocking falls back to one row with partial sums.
+        let (x, b, o) = (x, row_bias, out);
+        // One chain of multiply–adds per output, in input order, whatever the block size: every
+        // machine computes the same bits (FMA or not, `mul_add` is fused).
+        match (self.output, WIDE) {
+            (8, _) => self.rows_block::<8, 8>(rows, x, stride_in, b, o, act),
+            (16, _) => self.rows_block::<16, 8>(rows, x, stride_in, b, o, act),
+            (24, _) => self.rows_block::<24, 4>(rows, x, stride_in, b, o, act),
+            (32, true) => self.rows_block::<32, 8>(rows, x, stride_in, b, o, act),
+            (32, false) => self.rows_block::<32, 4>(rows, x, stride_in, b, o, act),
+            (48, true) => self.rows_block::<48, 4>(rows, x, stride_in, b, o, act),
+            (48, false) => self.rows_block::<48, 2>(rows, x, stride_in, b, o, act),
+            (64, true) => self.rows_block::<64, 4>(rows, x, stride_in, b, o, act),
+            (64, false) => self.rows_block::<64, 1>(rows, x, stride_in, b, o, act),
+            (72, true) => self.rows_block::<72, 3>(rows, x, stride_in, b, o, act),
+            (72, false) => self.rows_block::<72, 1>(rows, x, stride_in, b, o, act),
+            (128, true) => self.rows_block::<128, 2>(rows, x, stride_in, b, o, act),
+            (128, false) => self.rows_block::<128, 1>(rows, x, stride_in, b, o, act),
+            _ => self.rows_any(rows, x, stride_in, b, o, act),
         }
     }
 
+    /// `R` rows at a time, then the rows left over one by one.
     #[inline(always)]
-    fn rows_fixed<const N: usize, const P: usize>(
+    fn rows_block<const N: usize, const R: usize>(
         &self,
         rows: usize,
         x: &[f32],
@@ -216,17 +229,21 @@ impl Dense {
         out: &mut [f32],
         act: bool,
     ) {
-        for r in 0..rows {
-            self.row_split::<N, P>(r, x, stride_in, row_bias, out, act);
+        let blocked = rows / R * R;
+        for r0 in (0..blocked).step_by(R) {
+            self.block::<N, R>(r0, x, stride_in, row_bias, out, act);
+        }
+        for r in blocked..rows {
+            self.block::<N, 1>(r, x, stride_in, row_bias, out, act);
         }
     }
 
-    /// One row with the sum over inputs split into `P` independent partial sums: a narrow
-    /// layer has too few accumulators to hide the multiply–add latency otherwise.
+    /// Rows `r0..r0 + R`: each weight vector, loaded once, feeds the accumulators of all `R`
+    /// rows (independent chains, which also hide the multiply–add latency).
     #[inline(always)]
-    fn row_split<const N: usize, const P: usize>(
+    fn block<const N: usize, const R: usize>(
         &self,
-        r: usize,
+        r0: usize,
         x: &[f32],
         stride_in: usize,
         row_bias: Option<&[f32]>,
@@ -234,39 +251,35 @@ impl Dense {
         act: bool,
     ) {
         let (wt, _) = self.wt[..self.input * N].as_chunks::<N>();
-        let xr = &x[r * stride_in..r * stride_in + self.input];
-        let mut acc = [[0.0f32; N]; P];
-        match row_bias {
-            Some(b) => acc[0].copy_from_slice(&b[r * N..(r + 1) * N]),
-            None => acc[0].copy_from_slice(&self.bias[..N]),
+        let mut acc = [[0.0f32; N]; R];
+        for (q, a) in acc.iter_mut().enumerate() {
+            let r = r0 + q;
+            match row_bias {
+                Some(b) => a.copy_from_slice(&b[r * N..(r + 1) * N]),
+                None => a.copy_from_slice(&self.bias[..N]),
+            }
         }
-        let (wc, wrest) = wt.as_chunks::<P>();
-        let (xc, xrest) = xr.as_chunks::<P>();
-        for (ws, xs) in wc.iter().zip(xc) {
-            for p in 0..P {
-                let a = xs[p];
+        let xs: [&[f32]; R] = std::array::from_fn(|q| {
+            let start = (r0 + q) * stride_in;
+            &x[start..start + wt.len()]
+        });
+        for (i, w) in wt.iter().enumerate() {
+            for q in 0..R {
+                let a = xs[q][i];
                 for j in 0..N {
-                    acc[p][j] = a.mul_add(ws[p][j], acc[p][j]);
+                    acc[q][j] = a.mul_add(w[j], acc[q][j]);
                 }
             }
         }
-        for (w, a) in wrest.iter().zip(xrest) {
-            for j in 0..N {
-                acc[0][j] = a.mul_add(w[j], acc[0][j]);
+        for (q, mut sum) in acc.into_iter().enumerate() {
+            if act {
+                for v in &mut sum {
+                    *v = elu(*v);
+                }
             }
+            let r = r0 + q;
+            out[r * N..(r + 1) * N].copy_from_slice(&sum);
         }
-        let mut sum = acc[0];
-        for p in 1..P {
-            for j in 0..N {
-                sum[j] += acc[p][j];
-            }
-        }
-        if act {
-            for v in &mut sum {
-                *v = elu(*v);
-            }
-        }
-        out[r * N..(r + 1) * N].copy_from_slice(&sum);
     }
 
     fn rows_any(
@@ -514,31 +527,33 @@ mod tests {
             output: 67,
         };
         let net = CandleMlp::new(&shape, &mut rng, 1.0).expect("net");
-        let rows = 5;
-        let x: Vec<f32> = (0..rows * 70)
-            .map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0)
-            .collect();
-        let want = net
-            .forward(&Tensor::from_vec(x.clone(), (rows, 70), &Device::Cpu).expect("x"))
-            .and_then(|t| t.to_vec2::<f32>())
-            .expect("forward");
         let mlp =
             Mlp::from_tensors(&net.tensors("net").expect("tensors"), "net", &shape).expect("shape");
-        let w = mlp.widest();
-        let (mut a, mut b, mut out) = (
-            vec![0.0; rows * w],
-            vec![0.0; rows * w],
-            vec![0.0; rows * 72],
-        );
-        mlp.forward(rows, &x, 70, None, &mut a, &mut b, &mut out);
-        for r in 0..rows {
-            for j in 0..67 {
-                assert!(
-                    (out[r * 72 + j] - want[r][j]).abs() < 1e-5,
-                    "row {r} out {j}"
-                );
+        // Whole blocks of rows and rows left over, for every layer width.
+        for rows in [1, 5, 21] {
+            let x: Vec<f32> = (0..rows * 70)
+                .map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0)
+                .collect();
+            let want = net
+                .forward(&Tensor::from_vec(x.clone(), (rows, 70), &Device::Cpu).expect("x"))
+                .and_then(|t| t.to_vec2::<f32>())
+                .expect("forward");
+            let w = mlp.widest();
+            let (mut a, mut b, mut out) = (
+                vec![0.0; rows * w],
+                vec![0.0; rows * w],
+                vec![0.0; rows * 72],
+            );
+            mlp.forward(rows, &x, 70, None, &mut a, &mut b, &mut out);
+            for r in 0..rows {
+                for j in 0..67 {
+                    assert!(
+                        (out[r * 72 + j] - want[r][j]).abs() < 1e-5,
+                        "{rows} rows: row {r} out {j}"
+                    );
+                }
+                assert!(out[r * 72 + 67..r * 72 + 72].iter().all(|v| *v == 0.0));
             }
-            assert!(out[r * 72 + 67..r * 72 + 72].iter().all(|v| *v == 0.0));
         }
     }
 
