@@ -7,16 +7,18 @@
 //! Both use PyTorch's names for `nn.Sequential(Linear, ELU, Linear, ELU, …, Linear)`:
 //! `net.{2k}.weight` (`[out, in]`) and `net.{2k}.bias`. The batched form stores each weight
 //! transposed and zero-padded to a multiple of [`LANES`] outputs, so that its inner loop runs over
-//! whole SIMD registers held in place: const-generic accumulators for a block of rows, so that
-//! each weight vector loaded feeds several rows and the rows' independent chains hide the
-//! multiply–add latency. Where the CPU has AVX-512 or AVX2 + FMA the loop is compiled for them
-//! (selected at run time, so the binary runs anywhere), with blocks sized to the register file.
-//! Each output is one chain of fused multiply–adds in input order whatever the block size, so
-//! every machine computes the same bits.
+//! whole SIMD registers held in place (const-generic accumulators, the sum over inputs split into
+//! two or four independent partial sums so a narrow layer does not wait on multiply–add
+//! latency). Where the CPU has AVX-512 or AVX2 + FMA the loop is compiled for them (selected at
+//! run time, so the binary runs anywhere).
 
 use std::collections::HashMap;
 
 use candle_core::{DType, Device, Tensor, Var};
+
+#[cfg(target_arch = "x86_64")]
+#[path = "mlp_avx512.rs"]
+mod avx512;
 use rand::RngExt;
 
 /// Outputs are padded to a multiple of this.
@@ -152,7 +154,7 @@ impl Dense {
                 return;
             }
         }
-        self.forward_portable::<false>(rows, x, stride_in, row_bias, out, act);
+        self.forward_portable(rows, x, stride_in, row_bias, out, act);
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -166,7 +168,7 @@ impl Dense {
         out: &mut [f32],
         act: bool,
     ) {
-        self.forward_portable::<false>(rows, x, stride_in, row_bias, out, act);
+        self.forward_portable(rows, x, stride_in, row_bias, out, act);
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -180,12 +182,52 @@ impl Dense {
         out: &mut [f32],
         act: bool,
     ) {
-        self.forward_portable::<true>(rows, x, stride_in, row_bias, out, act);
+        // SAFETY (all three): this function is only called where the CPU has AVX-512F.
+        let blocks = |r: usize| rows / r * r;
+        let (wt, input, bias) = (&self.wt, self.input, &self.bias);
+        match self.output {
+            16 => {
+                for r0 in (0..blocks(8)).step_by(8) {
+                    unsafe {
+                        avx512::block::<1, 8>(wt, input, bias, row_bias, x, stride_in, r0, out, act)
+                    };
+                }
+                for r in blocks(8)..rows {
+                    unsafe {
+                        avx512::block::<1, 1>(wt, input, bias, row_bias, x, stride_in, r, out, act)
+                    };
+                }
+            }
+            32 => {
+                for r0 in (0..blocks(6)).step_by(6) {
+                    unsafe {
+                        avx512::block::<2, 6>(wt, input, bias, row_bias, x, stride_in, r0, out, act)
+                    };
+                }
+                for r in blocks(6)..rows {
+                    unsafe {
+                        avx512::block::<2, 1>(wt, input, bias, row_bias, x, stride_in, r, out, act)
+                    };
+                }
+            }
+            64 => {
+                for r0 in (0..blocks(4)).step_by(4) {
+                    unsafe {
+                        avx512::block::<4, 4>(wt, input, bias, row_bias, x, stride_in, r0, out, act)
+                    };
+                }
+                for r in blocks(4)..rows {
+                    unsafe {
+                        avx512::block::<4, 1>(wt, input, bias, row_bias, x, stride_in, r, out, act)
+                    };
+                }
+            }
+            _ => self.forward_portable(rows, x, stride_in, row_bias, out, act),
+        }
     }
 
-    /// `WIDE`: 32 vector registers of 16 lanes (AVX-512), else 16 of 8 (AVX2) or fewer.
     #[inline(always)]
-    fn forward_portable<const WIDE: bool>(
+    fn forward_portable(
         &self,
         rows: usize,
         x: &[f32],
@@ -194,33 +236,24 @@ impl Dense {
         out: &mut [f32],
         act: bool,
     ) {
-        // Rows per block, so that the block's accumulators fill most of the vector registers
-        // (each weight vector loaded once feeds every row of the block); too narrow a
-        // machine for blocking falls back to one row with partial sums.
-        let (x, b, o) = (x, row_bias, out);
-        // One chain of multiply–adds per output, in input order, whatever the block size: every
-        // machine computes the same bits (FMA or not, `mul_add` is fused).
-        match (self.output, WIDE) {
-            (8, _) => self.rows_block::<8, 8>(rows, x, stride_in, b, o, act),
-            (16, _) => self.rows_block::<16, 8>(rows, x, stride_in, b, o, act),
-            (24, _) => self.rows_block::<24, 4>(rows, x, stride_in, b, o, act),
-            (32, true) => self.rows_block::<32, 8>(rows, x, stride_in, b, o, act),
-            (32, false) => self.rows_block::<32, 4>(rows, x, stride_in, b, o, act),
-            (48, true) => self.rows_block::<48, 4>(rows, x, stride_in, b, o, act),
-            (48, false) => self.rows_block::<48, 2>(rows, x, stride_in, b, o, act),
-            (64, true) => self.rows_block::<64, 4>(rows, x, stride_in, b, o, act),
-            (64, false) => self.rows_block::<64, 1>(rows, x, stride_in, b, o, act),
-            (72, true) => self.rows_block::<72, 3>(rows, x, stride_in, b, o, act),
-            (72, false) => self.rows_block::<72, 1>(rows, x, stride_in, b, o, act),
-            (128, true) => self.rows_block::<128, 2>(rows, x, stride_in, b, o, act),
-            (128, false) => self.rows_block::<128, 1>(rows, x, stride_in, b, o, act),
-            _ => self.rows_any(rows, x, stride_in, b, o, act),
+        // Partial sums per width, measured on this machine's Xeon: enough independent
+        // accumulators to hide the multiply–add latency, few enough to stay in registers.
+        match self.output {
+            // 16, 32 and 64 outputs: one chain per output, the AVX-512 kernel's order.
+            8 => self.rows_fixed::<8, 4>(rows, x, stride_in, row_bias, out, act),
+            16 => self.rows_fixed::<16, 1>(rows, x, stride_in, row_bias, out, act),
+            24 => self.rows_fixed::<24, 2>(rows, x, stride_in, row_bias, out, act),
+            32 => self.rows_fixed::<32, 1>(rows, x, stride_in, row_bias, out, act),
+            48 => self.rows_fixed::<48, 2>(rows, x, stride_in, row_bias, out, act),
+            64 => self.rows_fixed::<64, 1>(rows, x, stride_in, row_bias, out, act),
+            72 => self.rows_fixed::<72, 2>(rows, x, stride_in, row_bias, out, act),
+            128 => self.rows_fixed::<128, 2>(rows, x, stride_in, row_bias, out, act),
+            _ => self.rows_any(rows, x, stride_in, row_bias, out, act),
         }
     }
 
-    /// `R` rows at a time, then the rows left over one by one.
     #[inline(always)]
-    fn rows_block<const N: usize, const R: usize>(
+    fn rows_fixed<const N: usize, const P: usize>(
         &self,
         rows: usize,
         x: &[f32],
@@ -229,21 +262,17 @@ impl Dense {
         out: &mut [f32],
         act: bool,
     ) {
-        let blocked = rows / R * R;
-        for r0 in (0..blocked).step_by(R) {
-            self.block::<N, R>(r0, x, stride_in, row_bias, out, act);
-        }
-        for r in blocked..rows {
-            self.block::<N, 1>(r, x, stride_in, row_bias, out, act);
+        for r in 0..rows {
+            self.row_split::<N, P>(r, x, stride_in, row_bias, out, act);
         }
     }
 
-    /// Rows `r0..r0 + R`: each weight vector, loaded once, feeds the accumulators of all `R`
-    /// rows (independent chains, which also hide the multiply–add latency).
+    /// One row with the sum over inputs split into `P` independent partial sums: a narrow
+    /// layer has too few accumulators to hide the multiply–add latency otherwise.
     #[inline(always)]
-    fn block<const N: usize, const R: usize>(
+    fn row_split<const N: usize, const P: usize>(
         &self,
-        r0: usize,
+        r: usize,
         x: &[f32],
         stride_in: usize,
         row_bias: Option<&[f32]>,
@@ -251,35 +280,39 @@ impl Dense {
         act: bool,
     ) {
         let (wt, _) = self.wt[..self.input * N].as_chunks::<N>();
-        let mut acc = [[0.0f32; N]; R];
-        for (q, a) in acc.iter_mut().enumerate() {
-            let r = r0 + q;
-            match row_bias {
-                Some(b) => a.copy_from_slice(&b[r * N..(r + 1) * N]),
-                None => a.copy_from_slice(&self.bias[..N]),
-            }
+        let xr = &x[r * stride_in..r * stride_in + self.input];
+        let mut acc = [[0.0f32; N]; P];
+        match row_bias {
+            Some(b) => acc[0].copy_from_slice(&b[r * N..(r + 1) * N]),
+            None => acc[0].copy_from_slice(&self.bias[..N]),
         }
-        let xs: [&[f32]; R] = std::array::from_fn(|q| {
-            let start = (r0 + q) * stride_in;
-            &x[start..start + wt.len()]
-        });
-        for (i, w) in wt.iter().enumerate() {
-            for q in 0..R {
-                let a = xs[q][i];
+        let (wc, wrest) = wt.as_chunks::<P>();
+        let (xc, xrest) = xr.as_chunks::<P>();
+        for (ws, xs) in wc.iter().zip(xc) {
+            for p in 0..P {
+                let a = xs[p];
                 for j in 0..N {
-                    acc[q][j] = a.mul_add(w[j], acc[q][j]);
+                    acc[p][j] = a.mul_add(ws[p][j], acc[p][j]);
                 }
             }
         }
-        for (q, mut sum) in acc.into_iter().enumerate() {
-            if act {
-                for v in &mut sum {
-                    *v = elu(*v);
-                }
+        for (w, a) in wrest.iter().zip(xrest) {
+            for j in 0..N {
+                acc[0][j] = a.mul_add(w[j], acc[0][j]);
             }
-            let r = r0 + q;
-            out[r * N..(r + 1) * N].copy_from_slice(&sum);
         }
+        let mut sum = acc[0];
+        for p in 1..P {
+            for j in 0..N {
+                sum[j] += acc[p][j];
+            }
+        }
+        if act {
+            for v in &mut sum {
+                *v = elu(*v);
+            }
+        }
+        out[r * N..(r + 1) * N].copy_from_slice(&sum);
     }
 
     fn rows_any(
@@ -553,6 +586,43 @@ mod tests {
                     );
                 }
                 assert!(out[r * 72 + 67..r * 72 + 72].iter().all(|v| *v == 0.0));
+            }
+        }
+    }
+
+    /// The kernel this CPU selects computes the portable code's bits, with and without a per-row
+    /// bias, so a run repeats on every machine.
+    #[test]
+    fn every_kernel_computes_the_same_bits() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for out_width in [16, 32, 64, 72] {
+            let shape = MlpShape {
+                input: 67,
+                hidden: vec![],
+                output: out_width,
+            };
+            let net = CandleMlp::new(&shape, &mut rng, 1.0).expect("net");
+            let mlp = Mlp::from_tensors(&net.tensors("net").expect("tensors"), "net", &shape)
+                .expect("shape");
+            let layer = &mlp.layers[0];
+            let n = layer.output;
+            for rows in [1, 4, 7, 13] {
+                let x: Vec<f32> = (0..rows * 67)
+                    .map(|i| ((i * 53 % 97) as f32 / 20.0) - 2.5)
+                    .collect();
+                let row_bias: Vec<f32> = (0..rows * n).map(|i| (i % 7) as f32 * 0.1).collect();
+                for bias in [None, Some(row_bias.as_slice())] {
+                    for act in [false, true] {
+                        let (mut fast, mut slow) = (vec![0.0; rows * n], vec![0.0; rows * n]);
+                        layer.forward(rows, &x, 67, bias, &mut fast, act);
+                        layer.forward_portable(rows, &x, 67, bias, &mut slow, act);
+                        let same = fast
+                            .iter()
+                            .zip(&slow)
+                            .all(|(a, b)| a.to_bits() == b.to_bits());
+                        assert!(same, "{out_width} outputs, {rows} rows, act {act}");
+                    }
+                }
             }
         }
     }
