@@ -17,8 +17,8 @@ use std::collections::HashMap;
 use candle_core::{DType, Device, Tensor, Var};
 
 #[cfg(target_arch = "x86_64")]
-#[path = "mlp_avx512.rs"]
-mod avx512;
+#[path = "mlp_simd.rs"]
+mod simd;
 use rand::RngExt;
 
 /// Outputs are padded to a multiple of this.
@@ -168,7 +168,53 @@ impl Dense {
         out: &mut [f32],
         act: bool,
     ) {
-        self.forward_portable(rows, x, stride_in, row_bias, out, act);
+        // SAFETY (all three): this function is only called where the CPU has AVX2 and FMA.
+        let blocks = |r: usize| rows / r * r;
+        let (wt, input, bias) = (&self.wt, self.input, &self.bias);
+        match self.output {
+            16 => {
+                for r0 in (0..blocks(6)).step_by(6) {
+                    unsafe {
+                        simd::block_avx2::<2, 6>(
+                            wt, input, bias, row_bias, x, stride_in, r0, out, act,
+                        )
+                    };
+                }
+                for r in blocks(6)..rows {
+                    unsafe {
+                        simd::block_avx2::<2, 1>(
+                            wt, input, bias, row_bias, x, stride_in, r, out, act,
+                        )
+                    };
+                }
+            }
+            32 => {
+                for r0 in (0..blocks(3)).step_by(3) {
+                    unsafe {
+                        simd::block_avx2::<4, 3>(
+                            wt, input, bias, row_bias, x, stride_in, r0, out, act,
+                        )
+                    };
+                }
+                for r in blocks(3)..rows {
+                    unsafe {
+                        simd::block_avx2::<4, 1>(
+                            wt, input, bias, row_bias, x, stride_in, r, out, act,
+                        )
+                    };
+                }
+            }
+            64 => {
+                for r in 0..rows {
+                    unsafe {
+                        simd::block_avx2::<8, 1>(
+                            wt, input, bias, row_bias, x, stride_in, r, out, act,
+                        )
+                    };
+                }
+            }
+            _ => self.forward_portable(rows, x, stride_in, row_bias, out, act),
+        }
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -189,36 +235,36 @@ impl Dense {
             16 => {
                 for r0 in (0..blocks(8)).step_by(8) {
                     unsafe {
-                        avx512::block::<1, 8>(wt, input, bias, row_bias, x, stride_in, r0, out, act)
+                        simd::block::<1, 8>(wt, input, bias, row_bias, x, stride_in, r0, out, act)
                     };
                 }
                 for r in blocks(8)..rows {
                     unsafe {
-                        avx512::block::<1, 1>(wt, input, bias, row_bias, x, stride_in, r, out, act)
+                        simd::block::<1, 1>(wt, input, bias, row_bias, x, stride_in, r, out, act)
                     };
                 }
             }
             32 => {
                 for r0 in (0..blocks(6)).step_by(6) {
                     unsafe {
-                        avx512::block::<2, 6>(wt, input, bias, row_bias, x, stride_in, r0, out, act)
+                        simd::block::<2, 6>(wt, input, bias, row_bias, x, stride_in, r0, out, act)
                     };
                 }
                 for r in blocks(6)..rows {
                     unsafe {
-                        avx512::block::<2, 1>(wt, input, bias, row_bias, x, stride_in, r, out, act)
+                        simd::block::<2, 1>(wt, input, bias, row_bias, x, stride_in, r, out, act)
                     };
                 }
             }
             64 => {
                 for r0 in (0..blocks(4)).step_by(4) {
                     unsafe {
-                        avx512::block::<4, 4>(wt, input, bias, row_bias, x, stride_in, r0, out, act)
+                        simd::block::<4, 4>(wt, input, bias, row_bias, x, stride_in, r0, out, act)
                     };
                 }
                 for r in blocks(4)..rows {
                     unsafe {
-                        avx512::block::<4, 1>(wt, input, bias, row_bias, x, stride_in, r, out, act)
+                        simd::block::<4, 1>(wt, input, bias, row_bias, x, stride_in, r, out, act)
                     };
                 }
             }
@@ -616,11 +662,22 @@ mod tests {
                         let (mut fast, mut slow) = (vec![0.0; rows * n], vec![0.0; rows * n]);
                         layer.forward(rows, &x, 67, bias, &mut fast, act);
                         layer.forward_portable(rows, &x, 67, bias, &mut slow, act);
-                        let same = fast
-                            .iter()
-                            .zip(&slow)
-                            .all(|(a, b)| a.to_bits() == b.to_bits());
-                        assert!(same, "{out_width} outputs, {rows} rows, act {act}");
+                        let same = |a: &[f32], b: &[f32]| {
+                            a.iter().zip(b).all(|(a, b)| a.to_bits() == b.to_bits())
+                        };
+                        assert!(
+                            same(&fast, &slow),
+                            "{out_width} outputs, {rows} rows, act {act}"
+                        );
+                        #[cfg(target_arch = "x86_64")]
+                        if std::arch::is_x86_feature_detected!("avx2")
+                            && std::arch::is_x86_feature_detected!("fma")
+                        {
+                            let mut avx2 = vec![0.0; rows * n];
+                            // SAFETY: the CPU has the features.
+                            unsafe { layer.forward_avx2(rows, &x, 67, bias, &mut avx2, act) };
+                            assert!(same(&avx2, &slow), "AVX2: {out_width} outputs, {rows} rows");
+                        }
                     }
                 }
             }
