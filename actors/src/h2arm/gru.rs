@@ -482,6 +482,41 @@ impl GruInference {
     /// Runs the regressor `errors` (oldest first, `spec.regressor` of them, metres) and writes
     /// the output (physical units) into `out`.
     pub fn forward(&mut self, errors: &[[f64; 3]], out: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has the features the function is compiled for.
+                unsafe { self.forward_avx512(errors, out) };
+                return;
+            }
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                // SAFETY: the CPU has the features the function is compiled for.
+                unsafe { self.forward_avx2(errors, out) };
+                return;
+            }
+        }
+        self.forward_portable(errors, out);
+    }
+
+    /// [`forward`](Self::forward) compiled for AVX-512 (wider loads; the same operations in
+    /// the same order, so the same bits: Rust never fuses a multiply and an add by itself).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    fn forward_avx512(&mut self, errors: &[[f64; 3]], out: &mut [f64]) {
+        self.forward_portable(errors, out);
+    }
+
+    /// [`forward`](Self::forward) compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn forward_avx2(&mut self, errors: &[[f64; 3]], out: &mut [f64]) {
+        self.forward_portable(errors, out);
+    }
+
+    #[inline(always)]
+    fn forward_portable(&mut self, errors: &[[f64; 3]], out: &mut [f64]) {
         let hd = self.spec.hidden;
         let steps = errors.len().min(self.spec.regressor);
         for (t, e) in errors.iter().take(steps).enumerate() {
@@ -513,10 +548,12 @@ impl GruInference {
     }
 }
 
+#[inline(always)]
 fn sigmoid_f(x: f32) -> f32 {
     1.0 / (1.0 + fast_exp(-x))
 }
 
+#[inline(always)]
 fn tanh_f(x: f32) -> f32 {
     2.0 * sigmoid_f(2.0 * x) - 1.0
 }
@@ -524,19 +561,25 @@ fn tanh_f(x: f32) -> f32 {
 /// `eˣ` to ~2·10⁻⁷ relative error, branch-free so that loops over it vectorise: `2^(x·log₂e)`
 /// split into an integer power (built in the exponent bits) and a degree-6 polynomial for the
 /// fraction.
+#[inline(always)]
 fn fast_exp(x: f32) -> f32 {
     const ROUND: f32 = 12_582_912.0; // 1.5·2²³: adding and subtracting it rounds to an integer
     let y = x.clamp(-87.0, 88.0) * std::f32::consts::LOG2_E;
-    let n = (y + ROUND) - ROUND;
+    let rounded = y + ROUND;
+    let n = rounded - ROUND;
     let f = y - n;
     let p = 1.0
         + f * (std::f32::consts::LN_2
             + f * (0.240_226_5
                 + f * (0.055_504_11
                     + f * (0.009_618_129 + f * (0.001_333_355 + f * 0.000_154_035_3)))));
-    p * f32::from_bits(((n as i32 + 127) << 23) as u32)
+    // The integer n sits in the low mantissa bits of `rounded`: reading it there instead of
+    // converting `n` (a saturating, scalar-only cast) lets loops over this vectorise. Same bits.
+    let n_int = rounded.to_bits().wrapping_sub(ROUND.to_bits()) as i32;
+    p * f32::from_bits((n_int.wrapping_add(127) << 23) as u32)
 }
 
+#[inline(always)]
 fn matvec(w: &[f32], b: &[f32], x: &[f32], out: &mut [f32]) {
     let n = x.len();
     for (i, o) in out.iter_mut().enumerate() {
@@ -546,6 +589,7 @@ fn matvec(w: &[f32], b: &[f32], x: &[f32], out: &mut [f32]) {
 
 /// A dot product with eight independent accumulators over fixed-size chunks, which the compiler
 /// turns into SIMD (no bounds checks, no serial dependency).
+#[inline(always)]
 fn dot(a: &[f32], b: &[f32]) -> f32 {
     let (ca, ta) = a.as_chunks::<8>();
     let (cb, tb) = b.as_chunks::<8>();
@@ -621,6 +665,10 @@ mod tests {
         let mut engine = GruInference::new(&spec, net.weights(1).expect("weights"));
         let mut got = [0.0; 7];
         engine.forward(&errors, &mut got);
+        // The build this CPU selects (AVX-512, AVX2) computes the portable build's bits.
+        let mut portable = [0.0; 7];
+        engine.forward_portable(&errors, &mut portable);
+        assert_eq!(got.map(f64::to_bits), portable.map(f64::to_bits));
         for k in 0..7 {
             assert!(
                 (got[k] - f64::from(want[k])).abs() < 1e-5,
