@@ -145,10 +145,14 @@ pub fn render(found: &Found, topology: Option<&Topology>, asked: Option<&Vec<Str
         };
     }
     for n in &found.nodes {
+        let clock = match n.sim_time_s {
+            Some(t) => format!("sim clock at {t:.1} s"),
+            None => format!("{} clock", n.clock),
+        };
         let _ = writeln!(
             s,
-            "{} · node {} on {} (pid {}, {} clock, up {:.1} s, via {})",
-            n.topology, n.node, n.host, n.pid, n.clock, n.uptime_s, n.via
+            "{} · node {} on {} (pid {}, {clock}, up {:.1} s, via {})",
+            n.topology, n.node, n.host, n.pid, n.uptime_s, n.via
         );
         let _ = writeln!(
             s,

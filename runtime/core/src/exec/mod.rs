@@ -302,7 +302,7 @@ impl Instance {
 pub(crate) fn publish_status(
     topology: &Topology,
     options: &RunOptions,
-    clock: &'static str,
+    clock: &Clock,
     actors: &[Instance],
     transport: &Fabric,
 ) -> Option<StatusPublisher> {
@@ -318,7 +318,8 @@ pub(crate) fn publish_status(
         topology: topology.name.clone(),
         node: node.unwrap_or("main").to_owned(),
         host: host.to_owned(),
-        clock,
+        clock: if clock.is_sim() { "sim" } else { "wall" },
+        sim_clock: clock.is_sim().then(|| clock.clone()),
         started: Instant::now(),
         actors: actors
             .iter()

@@ -116,7 +116,7 @@ impl SimCore {
             options.replay.as_deref(),
         )?;
         let n = actors.len();
-        let status = super::publish_status(topology, options, "sim", &actors, &transport);
+        let status = super::publish_status(topology, options, &clock, &actors, &transport);
         let mut core = Self {
             actors,
             queue: BinaryHeap::new(),

@@ -107,7 +107,7 @@ pub fn run(
         false,
         options.replay.as_deref(),
     )?;
-    let _status = super::publish_status(topology, options, "wall", &actors, &transport);
+    let _status = super::publish_status(topology, options, &clock, &actors, &transport);
     if let Some(ready) = &options.on_ready {
         ready();
     }

@@ -52,6 +52,9 @@ pub struct NodeStatus {
     pub clock: String,
     /// Seconds since the actors started.
     pub uptime_s: f64,
+    /// Simulated seconds so far (deterministic runs).
+    #[serde(default)]
+    pub sim_time_s: Option<f64>,
     /// Where this status came from: `iceoryx2` (this host) or `zenoh` (another host).
     #[serde(default)]
     pub via: String,
@@ -135,6 +138,8 @@ pub(crate) struct Board {
     pub node: String,
     pub host: String,
     pub clock: &'static str,
+    /// The simulated clock of a deterministic run.
+    pub sim_clock: Option<crate::clock::Clock>,
     pub started: Instant,
     pub actors: Vec<BoardActor>,
 }
@@ -201,6 +206,7 @@ impl Board {
             pid: std::process::id(),
             clock: self.clock.to_owned(),
             uptime_s: now.duration_since(started).as_secs_f64(),
+            sim_time_s: self.sim_clock.as_ref().map(|c| c.now().as_secs_f64()),
             via: String::new(),
             actors,
         }
@@ -218,6 +224,7 @@ mod tests {
             node: "n".into(),
             host: "h".into(),
             clock: "wall",
+            sim_clock: None,
             started: Instant::now() - Duration::from_secs(2),
             actors: vec![
                 BoardActor::named("policy", "realtime", "50 Hz", Arc::clone(&live)),
@@ -244,6 +251,12 @@ mod tests {
             (idle.ticks, idle.tick_p50_us, idle.trigger.as_str()),
             (0, None, "on x")
         );
+        assert_eq!(s.sim_time_s, None);
+        // A deterministic run's status says how far simulated time has got.
+        let clock = crate::clock::Clock::sim();
+        clock.set(crate::clock::Time::ZERO.after(Duration::from_millis(2500)));
+        board.sim_clock = Some(clock);
+        assert_eq!(board.snapshot().sim_time_s, Some(2.5));
         // It round-trips through JSON, the form it is published in.
         let json = serde_json::to_string(&s).expect("json");
         assert_eq!(serde_json::from_str::<NodeStatus>(&json).expect("back"), s);
