@@ -468,7 +468,7 @@ impl GruInference {
             output_offset: take(&mut w, "norm.output_offset"),
             seq_a: vec![0.0; spec.regressor * h.max(3)],
             seq_b: vec![0.0; spec.regressor * h.max(3)],
-            gi: vec![0.0; 3 * h],
+            gi: vec![0.0; spec.regressor * 3 * h],
             gh: vec![0.0; 3 * h],
             h: vec![0.0; h],
         }
@@ -524,16 +524,29 @@ impl GruInference {
                 self.seq_a[t * 3 + k] = (e[k] as f32 - self.input_offset[k]) * self.input_scale[k];
             }
         }
+        let g = 3 * hd;
         for layer in &self.layers {
+            // The input projections of every step in one pass over the weights (a large model
+            // is memory-bound: each weight row is read once, for all steps, while it is in L1).
+            let n = layer.input;
+            for (i, row) in layer.w_ih.chunks_exact(n).enumerate().take(g) {
+                for t in 0..steps {
+                    self.gi[t * g + i] = layer.b_ih[i] + dot(row, &self.seq_a[t * n..(t + 1) * n]);
+                }
+            }
             self.h.iter_mut().for_each(|v| *v = 0.0);
             for t in 0..steps {
-                let x = &self.seq_a[t * layer.input..(t + 1) * layer.input];
-                matvec(&layer.w_ih, &layer.b_ih, x, &mut self.gi);
-                matvec(&layer.w_hh, &layer.b_hh, &self.h, &mut self.gh);
+                if t == 0 {
+                    // h = 0: the recurrent projection is its bias alone.
+                    self.gh.copy_from_slice(&layer.b_hh);
+                } else {
+                    matvec(&layer.w_hh, &layer.b_hh, &self.h, &mut self.gh);
+                }
+                let gi = &self.gi[t * g..(t + 1) * g];
                 for j in 0..hd {
-                    let r = sigmoid_f(self.gi[j] + self.gh[j]);
-                    let z = sigmoid_f(self.gi[hd + j] + self.gh[hd + j]);
-                    let n = tanh_f(self.gi[2 * hd + j] + r * self.gh[2 * hd + j]);
+                    let r = sigmoid_f(gi[j] + self.gh[j]);
+                    let z = sigmoid_f(gi[hd + j] + self.gh[hd + j]);
+                    let n = tanh_f(gi[2 * hd + j] + r * self.gh[2 * hd + j]);
                     self.h[j] = (1.0 - z) * n + z * self.h[j];
                 }
                 self.seq_b[t * hd..(t + 1) * hd].copy_from_slice(&self.h);
