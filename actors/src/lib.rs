@@ -5,11 +5,13 @@
 //!   own tests and benches use, independent of any paper.
 //! - [`h2arm`]: the H₂Arm reaching study (BSP teacher, GRU behavioural cloning).
 //! - [`continuum`]: the continuum robot (augmented neural ODE from 25 samples, MPPI control).
+//! - [`fastmath`]: the fast `exp` the networks' activations share.
 //!
 //! [`registry`] returns every kind, as `runtime kinds` lists them.
 
 pub mod continuum;
 pub mod demo;
+pub mod fastmath;
 pub mod h2arm;
 
 use runtime_core::Registry;

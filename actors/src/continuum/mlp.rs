@@ -75,28 +75,8 @@ pub fn elu(x: f32) -> f32 {
     if x > 0.0 {
         x
     } else {
-        fast_exp(x.max(-30.0)) - 1.0
+        crate::fastmath::exp(x.max(-30.0)) - 1.0
     }
-}
-
-/// `eˣ` for `x ∈ [−30, 0]` to ~2·10⁻⁷ relative error: `2^(x·log₂e)` split into an integer
-/// power (built in the exponent bits) and a degree-6 polynomial for the fraction.
-#[inline(always)]
-fn fast_exp(x: f32) -> f32 {
-    const ROUND: f32 = 12_582_912.0; // 1.5·2²³: adding and subtracting it rounds to an integer
-    let y = x * std::f32::consts::LOG2_E;
-    let rounded = y + ROUND;
-    let n = rounded - ROUND;
-    let f = y - n;
-    let p = 1.0
-        + f * (std::f32::consts::LN_2
-            + f * (0.240_226_5
-                + f * (0.055_504_11
-                    + f * (0.009_618_129 + f * (0.001_333_355 + f * 0.000_154_035_3)))));
-    // The integer n sits in the low mantissa bits of `rounded`: reading it there instead of
-    // converting `n` (a saturating, scalar-only cast) lets loops over this vectorise. Same bits.
-    let n_int = rounded.to_bits().wrapping_sub(ROUND.to_bits()) as i32;
-    p * f32::from_bits((n_int.wrapping_add(127) << 23) as u32)
 }
 
 /// One linear layer for batched inference.

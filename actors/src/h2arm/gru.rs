@@ -563,33 +563,12 @@ impl GruInference {
 
 #[inline(always)]
 fn sigmoid_f(x: f32) -> f32 {
-    1.0 / (1.0 + fast_exp(-x))
+    1.0 / (1.0 + crate::fastmath::exp(-x))
 }
 
 #[inline(always)]
 fn tanh_f(x: f32) -> f32 {
     2.0 * sigmoid_f(2.0 * x) - 1.0
-}
-
-/// `eˣ` to ~2·10⁻⁷ relative error, branch-free so that loops over it vectorise: `2^(x·log₂e)`
-/// split into an integer power (built in the exponent bits) and a degree-6 polynomial for the
-/// fraction.
-#[inline(always)]
-fn fast_exp(x: f32) -> f32 {
-    const ROUND: f32 = 12_582_912.0; // 1.5·2²³: adding and subtracting it rounds to an integer
-    let y = x.clamp(-87.0, 88.0) * std::f32::consts::LOG2_E;
-    let rounded = y + ROUND;
-    let n = rounded - ROUND;
-    let f = y - n;
-    let p = 1.0
-        + f * (std::f32::consts::LN_2
-            + f * (0.240_226_5
-                + f * (0.055_504_11
-                    + f * (0.009_618_129 + f * (0.001_333_355 + f * 0.000_154_035_3)))));
-    // The integer n sits in the low mantissa bits of `rounded`: reading it there instead of
-    // converting `n` (a saturating, scalar-only cast) lets loops over this vectorise. Same bits.
-    let n_int = rounded.to_bits().wrapping_sub(ROUND.to_bits()) as i32;
-    p * f32::from_bits((n_int.wrapping_add(127) << 23) as u32)
 }
 
 #[inline(always)]
@@ -632,17 +611,12 @@ mod tests {
     }
 
     #[test]
-    fn fast_exp_is_accurate() {
+    fn gates_are_accurate() {
         for i in -8000..8000 {
             let x = i as f32 * 0.01;
-            let (fast, exact) = (fast_exp(x), x.exp());
-            // f32 rounding of x·log₂e alone costs |x|·6·10⁻⁸ relative.
-            let tolerance = 1e-6 + 1e-7 * x.abs();
-            assert!(
-                ((fast - exact) / exact).abs() < tolerance,
-                "exp({x}): {fast} vs {exact}"
-            );
             assert!((tanh_f(x) - x.tanh()).abs() < 1e-6, "tanh({x})");
+            let sigmoid = 1.0 / (1.0 + (-x).exp());
+            assert!((sigmoid_f(x) - sigmoid).abs() < 1e-6, "sigmoid({x})");
         }
     }
 
