@@ -7,7 +7,7 @@ use zenoh::Wait;
 
 use super::NodeStatus;
 
-type Svc = ipc_threadsafe::Service;
+use super::Svc;
 
 /// What a look found.
 #[derive(Debug, Default)]
@@ -44,12 +44,7 @@ impl Found {
 /// The status services on this host, optionally only those of `topology`, read within
 /// `timeout` (each running process publishes every [`super::PERIOD`]).
 pub fn local(topology: Option<&str>, timeout: Duration) -> Result<Found, String> {
-    crate::transport::shm::quiet_iceoryx2_logs();
-    let node = NodeBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Svc>()
-        .map_err(|e| format!("iceoryx2 node: {e:?}"))?;
-    node.try_cleanup_dead_nodes();
+    let node = super::shm_node()?;
     let mut names = Vec::new();
     Svc::list(node.config(), |details| {
         let name = details.static_details.name().to_string();

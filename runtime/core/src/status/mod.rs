@@ -32,6 +32,22 @@ pub const PERIOD: Duration = Duration::from_millis(500);
 /// The window over which the tick rate is measured.
 const RATE_WINDOW: Duration = Duration::from_secs(5);
 
+/// The iceoryx2 flavour of the status services.
+type Svc = iceoryx2::prelude::ipc_threadsafe::Service;
+
+/// An iceoryx2 node for publishing or reading statuses, after removing what dead processes
+/// left behind (so their stale status services go too).
+fn shm_node() -> Result<iceoryx2::node::Node<Svc>, String> {
+    use iceoryx2::prelude::*;
+    crate::transport::shm::quiet_iceoryx2_logs();
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|e| format!("iceoryx2 node: {e:?}"))?;
+    node.try_cleanup_dead_nodes();
+    Ok(node)
+}
+
 /// The iceoryx2 service, and zenoh key, of `node`'s status in a run of `topology`.
 pub fn key(topology: &str, node: &str) -> String {
     format!("rt/{topology}/@status/{node}")
@@ -175,6 +191,7 @@ impl Board {
                     0.0
                 };
                 let times = a.live.tick_times();
+                let p50 = times.quantile(0.5);
                 let last = a.live.last_error();
                 ActorStatus {
                     name: a.name.clone(),
@@ -182,9 +199,9 @@ impl Board {
                     trigger: a.trigger.clone(),
                     ticks: c.ticks,
                     rate_hz,
-                    tick_p50_us: times.quantile(0.5).map(us),
+                    tick_p50_us: p50.map(us),
                     tick_p99_us: times.quantile(0.99).map(us),
-                    tick_max_us: times.quantile(0.5).map(|_| us(times.max())),
+                    tick_max_us: p50.map(|_| us(times.max())),
                     deadline_misses: c.deadline_misses,
                     overruns: c.overruns,
                     errors: c.errors,

@@ -10,7 +10,7 @@ use zenoh::Wait;
 
 use super::{Board, PERIOD, key};
 
-type Svc = ipc_threadsafe::Service;
+use super::Svc;
 
 /// Largest status message, bytes (a few hundred per actor).
 const MAX_STATUS_BYTES: usize = 256 * 1024;
@@ -112,12 +112,7 @@ struct ShmStatus {
 
 impl ShmStatus {
     fn open(name: &str) -> Result<Self, String> {
-        crate::transport::shm::quiet_iceoryx2_logs();
-        let node = NodeBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<Svc>()
-            .map_err(|e| format!("iceoryx2 node: {e:?}"))?;
-        node.try_cleanup_dead_nodes();
+        let node = super::shm_node()?;
         let service_name = ServiceName::new(name).map_err(|e| format!("{name}: {e:?}"))?;
         let service = node
             .service_builder(&service_name)
