@@ -152,52 +152,21 @@ impl Dense {
         out: &mut [f32],
         act: bool,
     ) {
-        // SAFETY (all three): this function is only called where the CPU has AVX2 and FMA.
-        let blocks = |r: usize| rows / r * r;
         let (wt, input, bias) = (&self.wt, self.input, &self.bias);
-        match self.output {
-            16 => {
-                for r0 in (0..blocks(6)).step_by(6) {
-                    unsafe {
-                        simd::block_avx2::<2, 6>(
-                            wt, input, bias, row_bias, x, stride_in, r0, out, act,
-                        )
-                    };
+        // SAFETY: this function is only called where the CPU has AVX2 and FMA.
+        unsafe {
+            match self.output {
+                16 => {
+                    simd::rows_avx2::<2, 6>(wt, input, bias, row_bias, x, stride_in, rows, out, act)
                 }
-                for r in blocks(6)..rows {
-                    unsafe {
-                        simd::block_avx2::<2, 1>(
-                            wt, input, bias, row_bias, x, stride_in, r, out, act,
-                        )
-                    };
+                32 => {
+                    simd::rows_avx2::<4, 3>(wt, input, bias, row_bias, x, stride_in, rows, out, act)
                 }
+                64 => {
+                    simd::rows_avx2::<8, 1>(wt, input, bias, row_bias, x, stride_in, rows, out, act)
+                }
+                _ => self.forward_portable(rows, x, stride_in, row_bias, out, act),
             }
-            32 => {
-                for r0 in (0..blocks(3)).step_by(3) {
-                    unsafe {
-                        simd::block_avx2::<4, 3>(
-                            wt, input, bias, row_bias, x, stride_in, r0, out, act,
-                        )
-                    };
-                }
-                for r in blocks(3)..rows {
-                    unsafe {
-                        simd::block_avx2::<4, 1>(
-                            wt, input, bias, row_bias, x, stride_in, r, out, act,
-                        )
-                    };
-                }
-            }
-            64 => {
-                for r in 0..rows {
-                    unsafe {
-                        simd::block_avx2::<8, 1>(
-                            wt, input, bias, row_bias, x, stride_in, r, out, act,
-                        )
-                    };
-                }
-            }
-            _ => self.forward_portable(rows, x, stride_in, row_bias, out, act),
         }
     }
 
@@ -212,47 +181,21 @@ impl Dense {
         out: &mut [f32],
         act: bool,
     ) {
-        // SAFETY (all three): this function is only called where the CPU has AVX-512F.
-        let blocks = |r: usize| rows / r * r;
         let (wt, input, bias) = (&self.wt, self.input, &self.bias);
-        match self.output {
-            16 => {
-                for r0 in (0..blocks(8)).step_by(8) {
-                    unsafe {
-                        simd::block::<1, 8>(wt, input, bias, row_bias, x, stride_in, r0, out, act)
-                    };
-                }
-                for r in blocks(8)..rows {
-                    unsafe {
-                        simd::block::<1, 1>(wt, input, bias, row_bias, x, stride_in, r, out, act)
-                    };
-                }
+        // SAFETY: this function is only called where the CPU has AVX-512F.
+        unsafe {
+            match self.output {
+                16 => simd::rows_avx512::<1, 8>(
+                    wt, input, bias, row_bias, x, stride_in, rows, out, act,
+                ),
+                32 => simd::rows_avx512::<2, 6>(
+                    wt, input, bias, row_bias, x, stride_in, rows, out, act,
+                ),
+                64 => simd::rows_avx512::<4, 4>(
+                    wt, input, bias, row_bias, x, stride_in, rows, out, act,
+                ),
+                _ => self.forward_portable(rows, x, stride_in, row_bias, out, act),
             }
-            32 => {
-                for r0 in (0..blocks(6)).step_by(6) {
-                    unsafe {
-                        simd::block::<2, 6>(wt, input, bias, row_bias, x, stride_in, r0, out, act)
-                    };
-                }
-                for r in blocks(6)..rows {
-                    unsafe {
-                        simd::block::<2, 1>(wt, input, bias, row_bias, x, stride_in, r, out, act)
-                    };
-                }
-            }
-            64 => {
-                for r0 in (0..blocks(4)).step_by(4) {
-                    unsafe {
-                        simd::block::<4, 4>(wt, input, bias, row_bias, x, stride_in, r0, out, act)
-                    };
-                }
-                for r in blocks(4)..rows {
-                    unsafe {
-                        simd::block::<4, 1>(wt, input, bias, row_bias, x, stride_in, r, out, act)
-                    };
-                }
-            }
-            _ => self.forward_portable(rows, x, stride_in, row_bias, out, act),
         }
     }
 

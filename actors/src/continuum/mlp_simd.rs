@@ -2,145 +2,147 @@
 //!
 //! A block of `R` rows is computed at once: for each input, the layer's `V` weight vectors
 //! (16 outputs each, 8 for AVX2) are loaded once and multiply–added into the `R × V`
-//! accumulators, which stay in registers (20 of AVX-512's 32 for 64 outputs × 4 rows). Compared with one row at a time,
-//! that is a quarter of the weight loads, and `R × V` independent chains hide the latency of
+//! accumulators, which stay in registers (20 of AVX-512's 32 for 64 outputs × 4 rows).
+//! Compared with one row at a time, that is a quarter of the weight loads, and `R × V` independent chains hide the latency of
 //! the multiply–add. Written with intrinsics because the compiler's auto-vectoriser, given the
 //! same loop over arrays, spilled the accumulators.
 //!
 //! Every output is the same chain of fused multiply–adds as in the portable code (the bias,
 //! then each input in order), and the ELU is the same operations in the same order, so the
-//! result is the same bits as on a machine without AVX-512.
+//! result is the same bits as on a machine without AVX-512. Both kernels are one body
+//! ([`kernel!`]), instantiated with each instruction set's register type and intrinsics.
 
 #![allow(unsafe_code)]
 
 use std::arch::x86_64::*;
 
-/// `out[r] = act(x[r] · W + bias_r)` for rows `r0..r0 + R` of a layer with `16·V` outputs
-/// and `input` inputs; `wt` is `[input][16·V]`; the bias of row r is `row_bias[r]` if given.
-///
-/// # Safety
-///
-/// The CPU must have AVX-512F. The slices are checked (the function panics if one is short).
-#[target_feature(enable = "avx512f")]
-#[allow(clippy::too_many_arguments)]
-pub(super) unsafe fn block<const V: usize, const R: usize>(
-    wt: &[f32],
-    input: usize,
-    bias: &[f32],
-    row_bias: Option<&[f32]>,
-    x: &[f32],
-    stride_in: usize,
-    r0: usize,
-    out: &mut [f32],
-    act: bool,
-) {
-    let n = 16 * V;
-    assert!(wt.len() >= input * n && bias.len() >= n);
-    assert!(R == 0 || x.len() >= (r0 + R - 1) * stride_in + input);
-    assert!(out.len() >= (r0 + R) * n);
-    if let Some(b) = row_bias {
-        assert!(b.len() >= (r0 + R) * n);
-    }
-    // SAFETY: every pointer below stays inside the slices checked above, and the CPU has
-    // AVX-512F (the caller's promise).
-    unsafe {
-        let mut acc = [[_mm512_setzero_ps(); V]; R];
-        for (q, a) in acc.iter_mut().enumerate() {
-            let b = match row_bias {
-                Some(b) => b.as_ptr().add((r0 + q) * n),
-                None => bias.as_ptr(),
-            };
-            for (v, lane) in a.iter_mut().enumerate() {
-                *lane = _mm512_loadu_ps(b.add(16 * v));
+/// Defines `$rows`: `out[r] = act(x[r] · W + bias_r)` for `rows` rows of a layer with
+/// `$lanes·V` outputs and `input` inputs (`wt` is `[input][$lanes·V]`; the bias of row r is
+/// `row_bias[r]` if given), in blocks of `R` rows and then one by one.
+macro_rules! kernel {
+    ($rows:ident, $block:ident, $feature:literal, $lanes:literal, $elu:ident,
+     $zero:ident, $load:ident, $store:ident, $splat:ident, $fma:ident) => {
+        /// See [`kernel!`].
+        ///
+        /// # Safety
+        ///
+        #[doc = concat!("The CPU must have ", $feature, ". The slices are checked (the function panics if one is short).")]
+        #[target_feature(enable = $feature)]
+        #[allow(clippy::too_many_arguments)]
+        pub(super) unsafe fn $rows<const V: usize, const R: usize>(
+            wt: &[f32],
+            input: usize,
+            bias: &[f32],
+            row_bias: Option<&[f32]>,
+            x: &[f32],
+            stride_in: usize,
+            rows: usize,
+            out: &mut [f32],
+            act: bool,
+        ) {
+            let n = $lanes * V;
+            assert!(wt.len() >= input * n && bias.len() >= n);
+            assert!(rows == 0 || x.len() >= (rows - 1) * stride_in + input);
+            assert!(out.len() >= rows * n);
+            if let Some(b) = row_bias {
+                assert!(b.len() >= rows * n);
             }
-        }
-        let w = wt.as_ptr();
-        let xp = x.as_ptr();
-        for i in 0..input {
-            let mut wv = [_mm512_setzero_ps(); V];
-            for (v, lane) in wv.iter_mut().enumerate() {
-                *lane = _mm512_loadu_ps(w.add(i * n + 16 * v));
-            }
-            for (q, a) in acc.iter_mut().enumerate() {
-                let xq = _mm512_set1_ps(*xp.add((r0 + q) * stride_in + i));
-                for (lane, wl) in a.iter_mut().zip(&wv) {
-                    *lane = _mm512_fmadd_ps(xq, *wl, *lane);
+            let blocked = rows / R * R;
+            let args = (wt, input, bias, row_bias, x, stride_in);
+            // SAFETY: the slices were checked for every row, and the CPU has the features.
+            unsafe {
+                for r0 in (0..blocked).step_by(R) {
+                    $block::<V, R>(args, r0, out, act);
+                }
+                for r in blocked..rows {
+                    $block::<V, 1>(args, r, out, act);
                 }
             }
         }
-        let o = out.as_mut_ptr();
-        for (q, a) in acc.iter().enumerate() {
-            for (v, lane) in a.iter().enumerate() {
-                let s = if act { elu(*lane) } else { *lane };
-                _mm512_storeu_ps(o.add((r0 + q) * n + 16 * v), s);
+
+        #[doc = concat!("Rows `r0..r0 + R` of `", stringify!($rows), "`. Safety: the caller checked the slices.")]
+        #[target_feature(enable = $feature)]
+        #[inline]
+        unsafe fn $block<const V: usize, const R: usize>(
+            (wt, input, bias, row_bias, x, stride_in): (
+                &[f32],
+                usize,
+                &[f32],
+                Option<&[f32]>,
+                &[f32],
+                usize,
+            ),
+            r0: usize,
+            out: &mut [f32],
+            act: bool,
+        ) {
+            let n = $lanes * V;
+            // SAFETY: every pointer stays inside the slices `$rows` checked.
+            unsafe {
+                let mut acc = [[$zero(); V]; R];
+                for (q, a) in acc.iter_mut().enumerate() {
+                    let b = match row_bias {
+                        Some(b) => b.as_ptr().add((r0 + q) * n),
+                        None => bias.as_ptr(),
+                    };
+                    for (v, lane) in a.iter_mut().enumerate() {
+                        *lane = $load(b.add($lanes * v));
+                    }
+                }
+                let w = wt.as_ptr();
+                let xp = x.as_ptr();
+                for i in 0..input {
+                    let mut wv = [$zero(); V];
+                    for (v, lane) in wv.iter_mut().enumerate() {
+                        *lane = $load(w.add(i * n + $lanes * v));
+                    }
+                    for (q, a) in acc.iter_mut().enumerate() {
+                        let xq = $splat(*xp.add((r0 + q) * stride_in + i));
+                        for (lane, wl) in a.iter_mut().zip(&wv) {
+                            *lane = $fma(xq, *wl, *lane);
+                        }
+                    }
+                }
+                let o = out.as_mut_ptr();
+                for (q, a) in acc.iter().enumerate() {
+                    for (v, lane) in a.iter().enumerate() {
+                        let s = if act { $elu(*lane) } else { *lane };
+                        $store(o.add((r0 + q) * n + $lanes * v), s);
+                    }
+                }
             }
         }
-    }
+    };
 }
 
-/// As [`block`], on AVX2's 8-lane registers (`8·V` outputs).
-///
-/// # Safety
-///
-/// The CPU must have AVX2 and FMA. The slices are checked (the function panics if one is short).
-#[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-pub(super) unsafe fn block_avx2<const V: usize, const R: usize>(
-    wt: &[f32],
-    input: usize,
-    bias: &[f32],
-    row_bias: Option<&[f32]>,
-    x: &[f32],
-    stride_in: usize,
-    r0: usize,
-    out: &mut [f32],
-    act: bool,
-) {
-    let n = 8 * V;
-    assert!(wt.len() >= input * n && bias.len() >= n);
-    assert!(R == 0 || x.len() >= (r0 + R - 1) * stride_in + input);
-    assert!(out.len() >= (r0 + R) * n);
-    if let Some(b) = row_bias {
-        assert!(b.len() >= (r0 + R) * n);
-    }
-    // SAFETY: as in `block`; the CPU has AVX2 and FMA (the caller's promise).
-    unsafe {
-        let mut acc = [[_mm256_setzero_ps(); V]; R];
-        for (q, a) in acc.iter_mut().enumerate() {
-            let b = match row_bias {
-                Some(b) => b.as_ptr().add((r0 + q) * n),
-                None => bias.as_ptr(),
-            };
-            for (v, lane) in a.iter_mut().enumerate() {
-                *lane = _mm256_loadu_ps(b.add(8 * v));
-            }
-        }
-        let w = wt.as_ptr();
-        let xp = x.as_ptr();
-        for i in 0..input {
-            let mut wv = [_mm256_setzero_ps(); V];
-            for (v, lane) in wv.iter_mut().enumerate() {
-                *lane = _mm256_loadu_ps(w.add(i * n + 8 * v));
-            }
-            for (q, a) in acc.iter_mut().enumerate() {
-                let xq = _mm256_set1_ps(*xp.add((r0 + q) * stride_in + i));
-                for (lane, wl) in a.iter_mut().zip(&wv) {
-                    *lane = _mm256_fmadd_ps(xq, *wl, *lane);
-                }
-            }
-        }
-        let o = out.as_mut_ptr();
-        for (q, a) in acc.iter().enumerate() {
-            for (v, lane) in a.iter().enumerate() {
-                let s = if act { elu8(*lane) } else { *lane };
-                _mm256_storeu_ps(o.add((r0 + q) * n + 8 * v), s);
-            }
-        }
-    }
-}
+kernel!(
+    rows_avx512,
+    block_avx512,
+    "avx512f",
+    16,
+    elu16,
+    _mm512_setzero_ps,
+    _mm512_loadu_ps,
+    _mm512_storeu_ps,
+    _mm512_set1_ps,
+    _mm512_fmadd_ps
+);
+kernel!(
+    rows_avx2,
+    block_avx2,
+    "avx2,fma",
+    8,
+    elu8,
+    _mm256_setzero_ps,
+    _mm256_loadu_ps,
+    _mm256_storeu_ps,
+    _mm256_set1_ps,
+    _mm256_fmadd_ps
+);
 
 /// [`super::elu`] on 8 lanes, the same operations in the same order.
 #[target_feature(enable = "avx2,fma")]
+#[inline]
 fn elu8(x: __m256) -> __m256 {
     const ROUND: f32 = 12_582_912.0;
     let c = |v: f32| _mm256_set1_ps(v);
@@ -166,7 +168,8 @@ fn elu8(x: __m256) -> __m256 {
 /// [`super::elu`] on 16 lanes: the same operations in the same order (no fused steps), so the
 /// same bits.
 #[target_feature(enable = "avx512f")]
-fn elu(x: __m512) -> __m512 {
+#[inline]
+fn elu16(x: __m512) -> __m512 {
     const ROUND: f32 = 12_582_912.0;
     let c = |v: f32| _mm512_set1_ps(v);
     let xc = _mm512_max_ps(x, c(-30.0));
