@@ -1,7 +1,9 @@
 //! The controller actor: drives the rods with MPPI over a learned model, or open loop.
 //!
-//! It holds one [`ForwardModel`] per kind (ANODE, MLP, NARX), swapped in when the trainer
-//! publishes weights (checked first: a bad file is refused and counted, the old model stays).
+//! It holds one [`ForwardModel`] per kind (ANODE, MLP, NARX) in the runtime's hot swap
+//! ([`runtime_core::swap`]): weights from the trainer (or `runtime swap`) are checked and built
+//! off the control thread and swapped in at a tick boundary; a bad file is refused, counted and
+//! published on `swaps`, and the old model stays.
 //! Each control period of an episode it computes the reference over the horizon from the
 //! episode's scenario and its time since the episode began, then
 //!
@@ -18,7 +20,8 @@
 //! times are recorded as run metrics (`mppi.jacobian`, `mppi.full`, `open_loop`), never in
 //! messages, so the trace stays deterministic.
 
-use runtime_core::message::{Blob, Command, CommandMode, Vector3};
+use runtime_core::message::{Command, CommandMode, Vector3};
+use runtime_core::swap::{HotSwap, ModelSlot, SwapConfig, SwapEvent};
 use runtime_core::{
     Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
 };
@@ -46,6 +49,9 @@ pub struct ControllerParams {
     /// Damping μ of the open loop's pseudo-inverse (m/m).
     #[serde(default = "default_damping")]
     pub open_loop_damping: f64,
+    /// How weight offers are gated (a trusted signing key); see [`SwapConfig`].
+    #[serde(default)]
+    pub swap: SwapConfig,
 }
 
 fn default_damping() -> f64 {
@@ -57,6 +63,7 @@ impl Params for ControllerParams {
         check_models(&self.models)?;
         self.mppi.validate("mppi.")?;
         self.robot.validate("robot.")?;
+        self.swap.trust().map_err(|e| ParamError::new("swap", e))?;
         ParamError::non_negative("open_loop_damping", self.open_loop_damping)
     }
 }
@@ -75,53 +82,30 @@ pub struct Controller {
     p: ControllerParams,
     observation: Input<Vector3>,
     setup: Input<EpisodeSetup>,
-    weights: Input<Blob>,
     command: Output<Command>,
     status: Output<ModelStatus>,
     reference_out: Output<Vector3>,
-    models: [Option<ForwardModel>; 3],
-    versions: [u64; 3],
-    refused: u64,
+    /// One slot per kind, in [`MODEL_KINDS`] order.
+    models: HotSwap<ForwardModel>,
+    /// What [`ModelStatus`] last said (versions, refusals).
+    shown: Option<([u64; 3], u64)>,
     mppi: [Mppi; 2],
     episode: Option<Episode>,
     reference: Vec<V3>,
 }
 
 impl Controller {
-    fn take_weights(&mut self, blob: &Blob) -> Result<usize, String> {
-        if &*blob.format != "safetensors" {
-            return Err(format!("format `{}`, expected safetensors", blob.format));
-        }
-        let (_, meta) =
-            safetensors::SafeTensors::read_metadata(&blob.data).map_err(|e| e.to_string())?;
-        let name = meta
-            .metadata()
-            .as_ref()
-            .and_then(|m| m.get("model").cloned())
-            .ok_or("no `model` in the metadata")?;
-        let slot = MODEL_KINDS
-            .iter()
-            .position(|k| k.name() == name)
-            .ok_or_else(|| format!("unknown model `{name}`"))?;
-        let spec = self
-            .p
-            .models
-            .iter()
-            .find(|m| m.kind == MODEL_KINDS[slot])
-            .ok_or_else(|| format!("model `{name}` is not configured"))?;
-        let weights = Weights::from_safetensors(&blob.data, spec).map_err(|e| e.to_string())?;
-        let model = ForwardModel::new(&weights).map_err(|e| e.to_string())?;
-        self.versions[slot] = weights.version.max(1);
-        self.models[slot] = Some(model);
-        Ok(slot)
-    }
-
     fn publish_status(&mut self) -> Result<(), ActorError> {
-        self.status.publish(ModelStatus {
-            versions: self.versions,
-            refused: self.refused,
-            ..Default::default()
-        })?;
+        let versions: [u64; 3] = std::array::from_fn(|k| self.models.version(k));
+        let now = (versions, self.models.refused());
+        if self.shown != Some(now) {
+            self.status.publish(ModelStatus {
+                versions,
+                refused: now.1,
+                ..Default::default()
+            })?;
+            self.shown = Some(now);
+        }
         Ok(())
     }
 }
@@ -139,6 +123,7 @@ impl Actor for Controller {
         PortSpec::output::<Command>("command", "rod set-points, m"),
         PortSpec::output::<ModelStatus>("status", "the weights in use"),
         PortSpec::output::<Vector3>("reference", "the reference tip now, m"),
+        PortSpec::output::<SwapEvent>("swaps", "each swap and refusal of weights"),
     ];
 
     fn build(p: ControllerParams, ports: &mut Ports) -> Result<Self, BuildError> {
@@ -150,16 +135,44 @@ impl Actor for Controller {
             dynamics: Dynamics::Full,
             ..p.mppi.clone()
         };
+        let specs: Vec<Option<ModelSpec>> = MODEL_KINDS
+            .iter()
+            .map(|k| p.models.iter().find(|m| m.kind == *k).cloned())
+            .collect();
+        let slots = MODEL_KINDS
+            .iter()
+            .zip(&specs)
+            .map(|(k, spec)| ModelSlot {
+                name: k.name().to_owned(),
+                architecture: spec.as_ref().map_or_else(
+                    || "(not configured here)".to_owned(),
+                    ModelSpec::architecture,
+                ),
+            })
+            .collect();
+        let models = HotSwap::new(
+            ports,
+            "weights",
+            Some("swaps"),
+            slots,
+            &p.swap,
+            3,
+            Box::new(move |slot, bytes| {
+                let spec = specs[slot]
+                    .as_ref()
+                    .ok_or("this model is not configured here")?;
+                let w = Weights::from_safetensors(bytes, spec).map_err(|e| e.to_string())?;
+                ForwardModel::new(&w).map_err(|e| e.to_string())
+            }),
+        )?;
         Ok(Self {
             observation: ports.input("observation")?,
             setup: ports.input("setup")?,
-            weights: ports.blob_input("weights")?,
             command: ports.output("command")?,
             status: ports.output("status")?,
             reference_out: ports.output("reference")?,
-            models: [None, None, None],
-            versions: [0; 3],
-            refused: 0,
+            models,
+            shown: None,
             reference: vec![[0.0; 3]; p.mppi.horizon],
             mppi: [Mppi::new(jac), Mppi::new(full)],
             episode: None,
@@ -167,33 +180,18 @@ impl Actor for Controller {
         })
     }
 
-    fn start(&mut self, _ctx: &mut Context) -> Result<(), ActorError> {
+    fn start(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
+        self.models.start(ctx)?;
         self.publish_status()
     }
 
+    fn stop(&mut self, _ctx: &mut Context) {
+        self.models.stop();
+    }
+
     fn tick(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
-        let mut changed = false;
-        while let Some(blob) = self.weights.recv() {
-            match self.take_weights(&blob) {
-                Ok(slot) => {
-                    tracing::info!(
-                        "controller: {} weights v{} in use",
-                        MODEL_KINDS[slot].name(),
-                        self.versions[slot]
-                    );
-                    ctx.swapped();
-                }
-                Err(e) => {
-                    self.refused += 1;
-                    tracing::warn!("controller: refused weights: {e}");
-                    ctx.refused(&format_args!("refused weights: {e}"));
-                }
-            }
-            changed = true;
-        }
-        if changed {
-            self.publish_status()?;
-        }
+        self.models.boundary(ctx)?;
+        self.publish_status()?;
         let Some(setup) = self.setup.latest().copied() else {
             return Ok(());
         };
@@ -203,9 +201,7 @@ impl Actor for Controller {
         }
         let (Some(scenario), Some(model)) = (
             Scenario::from_u32(setup.scenario),
-            self.models
-                .get_mut(setup.model as usize)
-                .and_then(Option::as_mut),
+            self.models.model(setup.model as usize),
         ) else {
             return Ok(());
         };

@@ -230,7 +230,10 @@ pub enum WeightsError {
     /// The tensors do not make the network.
     #[error(transparent)]
     Shape(#[from] ShapeError),
-    /// A normalisation scale of zero.
+    /// The file could not be sealed for offering.
+    #[error("sealing the weights: {0}")]
+    Seal(String),
+    /// A normalisation scale is zero.
     #[error("normalisation scale `{0}` is zero")]
     ZeroScale(String),
 }
@@ -337,9 +340,10 @@ impl Weights {
             ("version".to_owned(), self.version.to_string()),
         ]
         .into();
-        let mut bytes = safetensors::serialize(views, Some(meta.into_iter().collect()))?;
-        canonical_header(&mut bytes);
-        Ok(bytes)
+        let bytes = safetensors::serialize(views, Some(meta.into_iter().collect()))?;
+        // Sealing adds the digest the hot swap checks and rewrites the header with sorted keys
+        // (the crate writes metadata in hash order), so equal weights give equal bytes.
+        runtime_core::swap::seal(&bytes, None, None).map_err(|e| WeightsError::Seal(e.to_string()))
     }
 
     /// The normalisation stored with the weights (an error names a missing or short tensor,
@@ -382,31 +386,6 @@ impl Weights {
         ] {
             self.tensors.insert(format!("norm.{n}"), v.to_vec());
         }
-    }
-}
-
-/// Rewrites a safetensors header with its JSON keys sorted (the crate writes metadata in hash
-/// order); same length, so the data offsets stay valid.
-fn canonical_header(bytes: &mut [u8]) {
-    let Some(len) = bytes
-        .get(..8)
-        .and_then(|b| b.try_into().ok())
-        .map(u64::from_le_bytes)
-    else {
-        return;
-    };
-    let Some(header) = bytes.get(8..8 + len as usize) else {
-        return;
-    };
-    let Ok(value) = serde_json::from_slice::<serde_json::Value>(header) else {
-        return;
-    };
-    let Ok(sorted) = serde_json::to_vec(&value) else {
-        return;
-    };
-    let used = header.iter().rposition(|b| *b != b' ').map_or(0, |p| p + 1);
-    if sorted.len() == used {
-        bytes[8..8 + used].copy_from_slice(&sorted);
     }
 }
 

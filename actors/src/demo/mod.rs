@@ -5,6 +5,7 @@
 //! `setpoint → pid → plant → sensor → pid`, with an async `monitor` that scores tracking and
 //! ends episodes.
 
+pub mod load;
 mod monitor;
 mod pid;
 mod plant;
@@ -37,5 +38,9 @@ pub fn register(r: &mut Registry) {
         .register::<TrackingMonitor>(
             "demo.tracking_monitor",
             "async tracking-error monitor that ends episodes",
+        )
+        .register::<load::Load>(
+            "demo.load",
+            "keeps a core busy with matrix products, like a trainer",
         );
 }

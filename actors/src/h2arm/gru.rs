@@ -138,6 +138,9 @@ pub enum WeightsError {
     /// NaN or infinity in the weights.
     #[error("tensor `{0}` holds non-finite values")]
     NonFinite(String),
+    /// The file could not be sealed for offering.
+    #[error("sealing the weights: {0}")]
+    Seal(String),
 }
 
 /// Weights as named `f32` arrays, checked against a spec.
@@ -228,9 +231,11 @@ impl Weights {
             ("architecture".to_owned(), spec.architecture()),
             ("version".to_owned(), self.version.to_string()),
         ]);
-        let mut bytes = safetensors::serialize(views, Some(meta))?;
-        canonical_header(&mut bytes);
-        Ok(bytes)
+        let bytes = safetensors::serialize(views, Some(meta))?;
+        // The digest the hot swap checks; sealing also rewrites the header with sorted keys
+        // (`safetensors` writes the metadata in hash order), so equal weights give equal bytes
+        // and a deterministic run the same trace digest.
+        runtime_core::swap::seal(&bytes, None, None).map_err(|e| WeightsError::Seal(e.to_string()))
     }
 }
 
@@ -256,32 +261,6 @@ impl Normalisation {
             output_scale: vec![1.0; outputs],
             output_offset: vec![0.0; outputs],
         }
-    }
-}
-
-/// Rewrites a safetensors header with its JSON keys sorted, in place. `safetensors` writes the
-/// metadata map in hash order, which differs between processes; sorted, the same weights give
-/// the same bytes (and a deterministic run the same trace digest). Same keys and values, so the
-/// compact JSON has the same length and the data offsets stay valid.
-fn canonical_header(bytes: &mut [u8]) {
-    let Some(len) = bytes
-        .get(..8)
-        .map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8])) as usize)
-    else {
-        return;
-    };
-    let Some(header) = bytes.get(8..8 + len) else {
-        return;
-    };
-    let Ok(value) = serde_json::from_slice::<serde_json::Value>(header) else {
-        return;
-    };
-    let Ok(sorted) = serde_json::to_vec(&value) else {
-        return;
-    };
-    let used = header.iter().rposition(|b| *b != b' ').map_or(0, |p| p + 1);
-    if sorted.len() == used {
-        bytes[8..8 + used].copy_from_slice(&sorted);
     }
 }
 

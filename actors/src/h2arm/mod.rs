@@ -12,6 +12,7 @@
 pub mod bc;
 pub mod bsp;
 pub mod camera;
+pub mod drill;
 pub mod ekf;
 pub mod figures;
 pub mod gru;
@@ -66,6 +67,10 @@ pub fn register(r: &mut Registry) {
     .register::<study::Study>(
         "h2arm.study",
         "runs the paper's episodes and prints its Table 1",
+    )
+    .register::<drill::Drill>(
+        "h2arm.drill",
+        "a synthetic camera that keeps a policy model acting every tick",
     )
     .register::<weights_source::WeightsSource>(
         "bc.weights_source",

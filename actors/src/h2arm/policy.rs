@@ -7,13 +7,16 @@
 //! before it replaces anything — a refused offer is counted and logged, and the model keeps its
 //! previous weights. The versions in use are published on `status`.
 //!
-//! The forward pass is [`GruInference`]: no allocation in the tick. (The full hot-swap protocol
-//! with an atomic swap on a realtime thread is a later step; here offers are taken in at the
-//! start of a tick.)
+//! The forward pass is [`GruInference`]: no allocation in the tick. Weights arrive through the
+//! runtime's hot swap ([`runtime_core::swap`]): checked and built off the realtime thread, swapped
+//! in at a tick boundary with one atomic operation, rolled back when an action is not finite or
+//! out of bounds; each step is published on `swaps`.
 
 use std::time::Instant;
 
-use runtime_core::message::{Blob, Command, CommandMode};
+use runtime_core::exec::realtime::in_realtime_tick;
+use runtime_core::message::{Command, CommandMode};
+use runtime_core::swap::{Acted, HotSwap, ModelSlot, SwapConfig, SwapEvent};
 use runtime_core::{
     Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
 };
@@ -30,11 +33,18 @@ use super::task::error_of;
 pub struct PolicyParams {
     /// The models, in the order the episode setup's `controller` counts them (from 1).
     pub models: Vec<ModelSpec>,
+    /// How weight offers are gated and watched (signature, shadow mode, action bounds).
+    #[serde(default)]
+    pub swap: SwapConfig,
 }
 
 impl Params for PolicyParams {
     fn validate(&self) -> Result<(), ParamError> {
-        check_models(&self.models)
+        check_models(&self.models)?;
+        self.swap
+            .trust()
+            .map(|_| ())
+            .map_err(|e| ParamError::new("swap", e))
     }
 }
 
@@ -59,57 +69,41 @@ pub fn check_models(models: &[ModelSpec]) -> Result<(), ParamError> {
     Ok(())
 }
 
+/// What the policy keeps per model besides the network.
 struct Slot {
     metric: String,
     spec: ModelSpec,
-    engine: Option<GruInference>,
-    version: u64,
     regressor: Vec<[f64; 3]>,
 }
 
 /// The GRU policy; see the module docs.
 pub struct Policy {
     slots: Vec<Slot>,
+    models: HotSwap<GruInference>,
     observation: Input<BlobObservation>,
     setup: Input<EpisodeSetup>,
-    weights: Input<Blob>,
     command: Output<Command>,
     status: Output<ModelStatus>,
-    /// Weight offers refused.
-    pub refused: u64,
-    status_dirty: bool,
+    /// What [`ModelStatus`] last said (versions, refusals).
+    shown: Option<([u64; MAX_MODELS], u64)>,
 }
 
 impl Policy {
-    fn take_offer(&mut self, blob: &Blob) -> Result<(usize, u64), String> {
-        if &*blob.format != "safetensors" {
-            return Err(format!("format `{}`, expected `safetensors`", blob.format));
+    fn publish_status(&mut self) -> Result<(), ActorError> {
+        let mut versions = [0; MAX_MODELS];
+        for (k, v) in versions.iter_mut().enumerate().take(self.slots.len()) {
+            *v = self.models.version(k);
         }
-        let (_, meta) = safetensors::SafeTensors::read_metadata(&blob.data)
-            .map_err(|e| format!("not a safetensors file: {e}"))?;
-        let name = meta
-            .metadata()
-            .as_ref()
-            .and_then(|m| m.get("model").cloned())
-            .unwrap_or_default();
-        let index = self
-            .slots
-            .iter()
-            .position(|s| s.spec.name == name)
-            .ok_or_else(|| format!("no model named `{name}`"))?;
-        let slot = &mut self.slots[index];
-        let weights =
-            Weights::from_safetensors(&blob.data, &slot.spec).map_err(|e| e.to_string())?;
-        if weights.version <= slot.version {
-            return Err(format!(
-                "version {} is not newer than {}",
-                weights.version, slot.version
-            ));
+        let now = (versions, self.models.refused());
+        if self.shown != Some(now) {
+            self.status.publish(ModelStatus {
+                versions,
+                refused: now.1,
+                ..Default::default()
+            })?;
+            self.shown = Some(now);
         }
-        let version = weights.version;
-        slot.engine = Some(GruInference::new(&slot.spec, weights));
-        slot.version = version;
-        Ok((index, version))
+        Ok(())
     }
 }
 
@@ -129,9 +123,31 @@ impl Actor for Policy {
         ),
         PortSpec::output::<Command>("command", "η* (Cartesian) or u* (motor speeds)"),
         PortSpec::output::<ModelStatus>("status", "the version each model runs"),
+        PortSpec::output::<SwapEvent>("swaps", "each swap, rollback and refusal"),
     ];
 
     fn build(p: PolicyParams, ports: &mut Ports) -> Result<Self, BuildError> {
+        let specs = p.models.clone();
+        let slots = specs
+            .iter()
+            .map(|m| ModelSlot {
+                name: m.name.clone(),
+                architecture: m.architecture(),
+            })
+            .collect();
+        let models = HotSwap::new(
+            ports,
+            "weights",
+            Some("swaps"),
+            slots,
+            &p.swap,
+            MOTORS,
+            Box::new(move |slot, bytes| {
+                let spec = &specs[slot];
+                let w = Weights::from_safetensors(bytes, spec).map_err(|e| e.to_string())?;
+                Ok(GruInference::new(spec, w))
+            }),
+        )?;
         let slots = p
             .models
             .into_iter()
@@ -139,49 +155,30 @@ impl Actor for Policy {
                 metric: format!("decision.{}", spec.name),
                 regressor: Vec::with_capacity(spec.regressor),
                 spec,
-                engine: None,
-                version: 0,
             })
             .collect();
         Ok(Self {
             slots,
+            models,
             observation: ports.input("observation")?,
             setup: ports.input("setup")?,
-            weights: ports.blob_input("weights")?,
             command: ports.output("command")?,
             status: ports.output("status")?,
-            refused: 0,
-            status_dirty: true,
+            shown: None,
         })
     }
 
+    fn start(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
+        self.models.start(ctx)
+    }
+
+    fn stop(&mut self, _ctx: &mut Context) {
+        self.models.stop();
+    }
+
     fn tick(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
-        while let Some(blob) = self.weights.recv() {
-            match self.take_offer(&blob) {
-                Ok((i, v)) => {
-                    tracing::info!(model = %self.slots[i].spec.name, version = v, "policy weights loaded");
-                    ctx.swapped();
-                    self.status_dirty = true;
-                }
-                Err(reason) => {
-                    self.refused += 1;
-                    self.status_dirty = true;
-                    tracing::warn!("weight offer refused: {reason}");
-                    ctx.refused(&format_args!("weight offer refused: {reason}"));
-                }
-            }
-        }
-        if self.status_dirty {
-            let mut s = ModelStatus {
-                refused: self.refused,
-                ..Default::default()
-            };
-            for (k, slot) in self.slots.iter().enumerate() {
-                s.versions[k] = slot.version;
-            }
-            self.status.publish(s)?;
-            self.status_dirty = false;
-        }
+        self.models.boundary(ctx)?;
+        self.publish_status()?;
         let Some(setup) = self.setup.latest().copied() else {
             return Ok(());
         };
@@ -189,7 +186,8 @@ impl Actor for Policy {
         if setup.controller == 0 || Phase::from_u64(setup.phase) != Some(Phase::Evaluate) {
             return Ok(());
         }
-        let Some(slot) = self.slots.get_mut(setup.controller as usize - 1) else {
+        let index = setup.controller as usize - 1;
+        let Some(slot) = self.slots.get_mut(index) else {
             return Err(ActorError::failed(format!(
                 "setup names model {} of {}",
                 setup.controller,
@@ -197,13 +195,18 @@ impl Actor for Policy {
             )));
         };
         let Some(obs) = new_obs else { return Ok(()) };
+        let dims = match slot.spec.output {
+            OutputKind::Cartesian => 3,
+            OutputKind::Motor => MOTORS,
+        };
+        let mode = match slot.spec.output {
+            OutputKind::Cartesian => CommandMode::Cartesian,
+            OutputKind::Motor => CommandMode::Velocity,
+        };
         if !(obs.visible == 1 && obs.r.iter().all(|v| v.is_finite())) {
             // Blind: stop rather than act on an old error.
-            let stop = match slot.spec.output {
-                OutputKind::Cartesian => Command::new(CommandMode::Cartesian, &[0.0; 3]),
-                OutputKind::Motor => Command::new(CommandMode::Velocity, &[0.0; MOTORS]),
-            };
-            self.command.publish(stop)?;
+            self.command
+                .publish(Command::new(mode, &[0.0; MOTORS][..dims]))?;
             return Ok(());
         }
         let e = error_of(&obs.r);
@@ -214,25 +217,29 @@ impl Actor for Policy {
             slot.regressor.rotate_left(1);
             slot.regressor[l - 1] = e;
         }
-        let Some(engine) = &mut slot.engine else {
-            return Ok(());
-        };
-        let started = Instant::now();
+        // Decision times go into the run's metrics, except on a realtime thread (it locks).
+        let started = (!in_realtime_tick()).then(Instant::now);
         let mut out = [0.0; MOTORS];
-        engine.forward(&slot.regressor, &mut out);
-        ctx.metrics()
-            .record(&slot.metric, started.elapsed().as_secs_f64());
-        let cmd = match slot.spec.output {
-            OutputKind::Cartesian => Command::new(CommandMode::Cartesian, &out[..3]),
-            OutputKind::Motor => Command::new(CommandMode::Velocity, &out),
-        };
-        if !cmd.as_slice().iter().all(|v| v.is_finite()) {
-            return Err(ActorError::failed(
-                "the policy produced a non-finite action; not sent",
-            ));
+        let regressor = &slot.regressor;
+        let acted = self.models.act(ctx, index, &mut out[..dims], |engine, o| {
+            let mut full = [0.0; MOTORS];
+            engine.forward(regressor, &mut full);
+            o.copy_from_slice(&full[..o.len()]);
+        })?;
+        if let Some(t) = started {
+            ctx.metrics()
+                .record(&slot.metric, t.elapsed().as_secs_f64());
         }
-        self.command.publish(cmd)?;
-        Ok(())
+        match acted {
+            Acted::NoModel => Ok(()),
+            Acted::Invalid => Err(ActorError::failed(
+                "the policy produced a non-finite or out-of-bounds action; not sent",
+            )),
+            Acted::Fresh | Acted::RolledBack => {
+                self.command.publish(Command::new(mode, &out[..dims]))?;
+                Ok(())
+            }
+        }
     }
 
     fn reset(&mut self, _ctx: &mut Context) {
@@ -249,6 +256,7 @@ mod tests {
     use crate::h2arm::gru::{CandleGru, Normalisation};
     use rand::SeedableRng;
     use runtime_core::actor::RunControl;
+    use runtime_core::message::Blob;
     use runtime_core::transport::inproc::InProcess;
     use runtime_core::transport::{InputMode, TopicKey, Transport};
     use runtime_core::{Clock, Context};
@@ -281,6 +289,7 @@ mod tests {
         let mut policy = Policy::build(
             PolicyParams {
                 models: vec![spec.clone()],
+                swap: SwapConfig::default(),
             },
             &mut ports,
         )
@@ -290,6 +299,7 @@ mod tests {
             .subscriber::<ModelStatus>(&key("policy", "status"), InputMode::Latest, None)
             .expect("sub");
         let mut ctx = Context::new("policy", 1, clock, None, Arc::new(RunControl::default()));
+        policy.start(&mut ctx).expect("start");
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
         let net = CandleGru::new(&spec, &mut rng, &Normalisation::identity(3)).expect("net");
         let good = |v| {

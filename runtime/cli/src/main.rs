@@ -13,6 +13,7 @@ mod plot;
 mod status;
 mod summary;
 mod supervisor;
+mod swap;
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -101,6 +102,16 @@ enum Command {
     /// Show the live status of running topologies: each actor's rate, tick p50/p99/max,
     /// deadline misses, queue drops, swaps and last error.
     Status(status::StatusArgs),
+    /// Push a weights file into a running policy (hot swap between two ticks).
+    Swap(swap::SwapArgs),
+    /// Return a running policy to its previous weights.
+    Rollback(swap::RollbackArgs),
+    /// Make an Ed25519 key pair for signing weights (`weights.key`, `weights.pub`).
+    Keygen {
+        /// The folder to write the keys into.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// List the actor kinds, with their ports and parameters.
     Kinds {
         /// Show only this kind.
@@ -290,6 +301,21 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             };
             return status::run(&args, topology.as_ref(), &install_ctrlc()?);
         }
+        Command::Swap(args) => {
+            let Some(mut t) = load(&args.target.file)? else {
+                return Ok(ExitCode::FAILURE);
+            };
+            override_identity(&mut t, None, args.target.name.as_deref())?;
+            return swap::swap(&args, &t);
+        }
+        Command::Rollback(args) => {
+            let Some(mut t) = load(&args.target.file)? else {
+                return Ok(ExitCode::FAILURE);
+            };
+            override_identity(&mut t, None, args.target.name.as_deref())?;
+            return swap::rollback(&args, &t);
+        }
+        Command::Keygen { out } => swap::keygen(&out)?,
         Command::Kinds { name } => {
             let registry = actors::registry();
             if let Some(name) = &name

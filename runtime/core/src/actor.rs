@@ -163,6 +163,7 @@ pub struct RunControl {
     stop: AtomicBool,
     episode: AtomicU64,
     metrics: Metrics,
+    remote: AtomicBool,
 }
 
 impl RunControl {
@@ -190,6 +191,14 @@ impl RunControl {
     /// The run's wall-clock measurements.
     pub fn metrics(&self) -> &Metrics {
         &self.metrics
+    }
+    /// Lets command lines on this host reach the actors (`runtime swap`, `runtime rollback`).
+    pub fn enable_remote(&self) {
+        self.remote.store(true, Ordering::Release);
+    }
+    /// Whether command lines may reach the actors.
+    pub fn remote_enabled(&self) -> bool {
+        self.remote.load(Ordering::Acquire)
     }
 }
 
@@ -233,6 +242,16 @@ impl Context {
     pub(crate) fn counting_into(mut self, live: Arc<ActorLive>) -> Self {
         self.live = Some(live);
         self
+    }
+
+    /// The actor's status counters, in a run that keeps them.
+    pub(crate) fn live(&self) -> Option<&Arc<ActorLive>> {
+        self.live.as_ref()
+    }
+
+    /// The run's shared control.
+    pub(crate) fn run_control(&self) -> &Arc<RunControl> {
+        &self.control
     }
 
     /// The actor's name in the topology.

@@ -29,6 +29,7 @@ pub mod record;
 pub mod registry;
 pub mod report;
 pub mod status;
+pub mod swap;
 pub mod topology;
 pub mod trace;
 pub mod transport;

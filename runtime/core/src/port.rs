@@ -279,6 +279,16 @@ impl Ports {
         }
     }
 
+    /// The topology's (run) name.
+    pub fn topology_name(&self) -> &str {
+        &self.topology
+    }
+
+    /// The actor's name.
+    pub fn actor_name(&self) -> &str {
+        &self.actor
+    }
+
     /// Counts the drops of the inputs taken from here into `live` (the status of a run).
     pub(crate) fn counting_into(mut self, live: Arc<ActorLive>) -> Self {
         self.live = Some(live);

@@ -13,6 +13,7 @@ pub mod hosts;
 pub mod lockstep;
 pub mod lockstep_remote;
 pub mod placement;
+pub mod realtime;
 pub mod replay;
 pub mod sim;
 pub mod wall;
@@ -150,6 +151,14 @@ pub struct ActorStats {
     /// Longest tick, measured on the wall clock (in deterministic mode too: it is reported,
     /// never published, so the trace stays the same).
     pub max_tick: Duration,
+    /// 99th percentile tick duration (wall clock).
+    pub p99_tick: Option<Duration>,
+    /// Wake-up latency of a periodic thread actor (wall clock): p50, p99, p99.9, max.
+    pub wakeup: Option<[Duration; 4]>,
+    /// Models swapped in (hot swap).
+    pub swaps: u64,
+    /// Offers refused.
+    pub refused: u64,
 }
 
 /// The outcome of a run.
@@ -179,13 +188,30 @@ impl fmt::Display for RunReport {
         )?;
         writeln!(
             f,
-            "{:<20} {:<9} {:>10} {:>7} {:>9} {:>7} {:>12}",
-            "actor", "class", "ticks", "errors", "overruns", "misses", "max tick µs"
+            "{:<20} {:<9} {:>10} {:>7} {:>9} {:>7} {:>12} {:>19}",
+            "actor",
+            "class",
+            "ticks",
+            "errors",
+            "overruns",
+            "misses",
+            "max tick µs",
+            "wake p99/max µs"
         )?;
         for a in &self.actors {
+            let wake = a.wakeup.map_or_else(
+                || "-".to_owned(),
+                |w| {
+                    format!(
+                        "{:.1}/{:.1}",
+                        w[1].as_secs_f64() * 1e6,
+                        w[3].as_secs_f64() * 1e6
+                    )
+                },
+            );
             writeln!(
                 f,
-                "{:<20} {:<9} {:>10} {:>7} {:>9} {:>7} {:>12.1}{}",
+                "{:<20} {:<9} {:>10} {:>7} {:>9} {:>7} {:>12.1} {:>19}{}{}",
                 a.name,
                 a.class,
                 a.ticks,
@@ -193,6 +219,12 @@ impl fmt::Display for RunReport {
                 a.overruns,
                 a.deadline_misses,
                 a.max_tick.as_secs_f64() * 1e6,
+                wake,
+                if a.swaps + a.refused > 0 {
+                    format!("  (swaps {}, refused {})", a.swaps, a.refused)
+                } else {
+                    String::new()
+                },
                 if a.panicked {
                     "  (panicked, disabled)"
                 } else {
@@ -294,6 +326,14 @@ impl Instance {
             deadline_misses: c.deadline_misses,
             panicked: self.panicked,
             max_tick: self.live.tick_times().max(),
+            p99_tick: self.live.tick_times().quantile(0.99),
+            wakeup: self.live.wakeups().quantile(0.5).map(|p50| {
+                let w = self.live.wakeups();
+                let q = |q| w.quantile(q).unwrap_or_default();
+                [p50, q(0.99), q(0.999), w.max()]
+            }),
+            swaps: c.swaps,
+            refused: c.refused,
         }
     }
 }

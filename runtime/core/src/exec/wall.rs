@@ -1,10 +1,10 @@
 //! The wall-clock executor: actors run concurrently in real time.
 //!
 //! - `realtime` and `thread` actors get their own OS thread. A periodic one sleeps until
-//!   absolute deadlines (`start + k·period`), so jitter does not accumulate; when it falls more
-//!   than a period behind, the missed periods are skipped and counted as overruns. A `realtime`
-//!   actor with `priority`/`cpu` gets SCHED_FIFO and CPU affinity where the OS permits (a
-//!   warning otherwise). An event-driven one parks until a message on an `on:` input wakes it.
+//!   absolute deadlines (`start + k·period`) of the monotonic clock, so jitter does not
+//!   accumulate; see [`realtime`](super::realtime) for wake-up latency, misses, the overrun
+//!   policy, and what a `realtime` actor gets on top (SCHED_FIFO, affinity, locked memory).
+//!   An event-driven one parks until a message on an `on:` input wakes it.
 //! - `async` actors are tokio tasks; each tick runs on tokio's blocking pool, so a long plan
 //!   or training epoch never holds up a worker, let alone a realtime thread.
 //!
@@ -81,6 +81,9 @@ pub fn run(
     )?;
     let clock = Clock::wall();
     let control = Arc::new(RunControl::default());
+    if options.status {
+        control.enable_remote();
+    }
     let mut wakers = Vec::new();
     let actors = build_actors(
         topology,
@@ -201,31 +204,10 @@ fn thread_loop(
     wake: Option<Arc<ThreadWake>>,
     control: Arc<RunControl>,
 ) -> Instance {
-    if inst.spec.class == ExecClass::Realtime {
-        apply_realtime_settings(&inst.spec.name, inst.spec.priority, inst.spec.cpu);
-    }
     match (&inst.spec.trigger, wake) {
         (Trigger::Rate { period, offset, .. }, _) => {
-            let period = *period;
-            let mut deadline = inst.ctx.clock().start_instant() + *offset;
-            sleep_until(deadline, &control);
-            while !control.stop_requested() {
-                if !inst.tick() {
-                    break;
-                }
-                deadline += period;
-                let now = Instant::now();
-                if now > deadline {
-                    // The tick ended after the next period began.
-                    inst.live.deadline_missed();
-                }
-                if now > deadline + period {
-                    let behind = now.duration_since(deadline).as_nanos() / period.as_nanos().max(1);
-                    inst.live.add_overruns(behind as u64);
-                    deadline += period * behind as u32;
-                }
-                sleep_until(deadline, &control);
-            }
+            let (period, offset) = (*period, *offset);
+            super::realtime::periodic_loop(&mut inst, period, offset, &control);
         }
         (Trigger::On(_), Some(wake)) => {
             let _ = wake.thread.set(thread::current());
@@ -244,16 +226,6 @@ fn thread_loop(
         }
     }
     inst
-}
-
-fn sleep_until(deadline: Instant, control: &RunControl) {
-    loop {
-        let now = Instant::now();
-        if now >= deadline || control.stop_requested() {
-            return;
-        }
-        thread::sleep((deadline - now).min(STOP_POLL));
-    }
 }
 
 async fn async_loop(
@@ -303,47 +275,4 @@ async fn async_loop(
         }
     }
     Some(inst)
-}
-
-/// SCHED_FIFO priority and CPU affinity for the calling thread, with a warning where refused.
-fn apply_realtime_settings(actor: &str, priority: Option<u8>, cpu: Option<usize>) {
-    #[cfg(target_os = "linux")]
-    {
-        if let Some(p) = priority {
-            let param = libc::sched_param {
-                sched_priority: i32::from(p),
-            };
-            // SAFETY: plain syscall on the current thread with a valid parameter struct.
-            let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
-            if rc != 0 {
-                tracing::warn!(
-                    actor,
-                    "SCHED_FIFO priority {p} refused ({}); running with normal priority",
-                    std::io::Error::last_os_error()
-                );
-            }
-        }
-        if let Some(c) = cpu {
-            // SAFETY: cpu_set_t is plain data; CPU_SET bounds-checks against the set size.
-            let rc = unsafe {
-                let mut set: libc::cpu_set_t = std::mem::zeroed();
-                libc::CPU_SET(c, &mut set);
-                libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
-            };
-            if rc != 0 {
-                tracing::warn!(
-                    actor,
-                    "pinning to CPU {c} refused ({}); running unpinned",
-                    std::io::Error::last_os_error()
-                );
-            }
-        }
-    }
-    #[cfg(not(target_os = "linux"))]
-    if priority.is_some() || cpu.is_some() {
-        tracing::warn!(
-            actor,
-            "realtime priority and pinning are only supported on Linux"
-        );
-    }
 }

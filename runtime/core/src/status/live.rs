@@ -2,22 +2,23 @@
 //!
 //! Everything a tick touches is a relaxed atomic (no lock, no allocation): a realtime actor
 //! pays two clock reads and a few `fetch_add`s per tick. Tick times go into a log-linear
-//! histogram (8 buckets per octave, so a percentile is within 12.5 % of the true value), from
+//! histogram (32 buckets per octave, so a percentile is within 3.2 % of the true value), from
 //! which the status publisher reads p50 and p99. The last error message is the one thing
 //! behind a lock, and it is only taken on an error, with `try_lock`, so a tick never waits for
 //! the reader.
 
+use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
 /// Sub-buckets per power of two.
-const SUB_BITS: u32 = 3;
+const SUB_BITS: u32 = 5;
 const SUB: u64 = 1 << SUB_BITS;
 /// Enough buckets for every `u64` nanosecond count.
 const BUCKETS: usize = (64 << SUB_BITS) as usize;
 
-/// The bucket of a duration of `ns` nanoseconds (exact below 8 ns, then 8 per octave).
+/// The bucket of a duration of `ns` nanoseconds (exact below 32 ns, then 32 per octave).
 fn bucket(ns: u64) -> usize {
     if ns < SUB {
         return ns as usize;
@@ -113,8 +114,10 @@ pub struct ActorLive {
     refused: AtomicU64,
     disabled: AtomicBool,
     ticks_timed: TickHistogram,
+    wakeups: TickHistogram,
     drops: Mutex<Vec<Arc<AtomicU64>>>,
     last_error: Mutex<Option<LastError>>,
+    models: Mutex<BTreeMap<String, u64>>,
 }
 
 impl Default for ActorLive {
@@ -128,8 +131,10 @@ impl Default for ActorLive {
             refused: AtomicU64::new(0),
             disabled: AtomicBool::new(false),
             ticks_timed: TickHistogram::default(),
+            wakeups: TickHistogram::default(),
             drops: Mutex::new(Vec::new()),
             last_error: Mutex::new(None),
+            models: Mutex::new(BTreeMap::new()),
         }
     }
 }
@@ -163,6 +168,10 @@ impl ActorLive {
     pub(crate) fn tick_failed(&self, message: &dyn std::fmt::Display) {
         self.errors.fetch_add(1, Ordering::Relaxed);
         self.set_error(message);
+    }
+    /// How late a periodic thread woke after its deadline.
+    pub(crate) fn woke_late(&self, by: Duration) {
+        self.wakeups.record(by);
     }
     pub(crate) fn add_overruns(&self, n: u64) {
         self.overruns.fetch_add(n, Ordering::Relaxed);
@@ -223,6 +232,30 @@ impl ActorLive {
             refused: load(&self.refused),
             disabled: self.disabled.load(Ordering::Relaxed),
         }
+    }
+
+    /// Wake-up latencies so far (periodic thread actors: wake time minus deadline).
+    pub fn wakeups(&self) -> &TickHistogram {
+        &self.wakeups
+    }
+
+    /// Shows that the actor runs `version` of `model` (not for realtime threads: it locks).
+    pub fn set_model_version(&self, model: &str, version: u64) {
+        let mut m = self.models.lock().unwrap_or_else(PoisonError::into_inner);
+        match m.get_mut(model) {
+            Some(v) => *v = version,
+            None => {
+                m.insert(model.to_owned(), version);
+            }
+        }
+    }
+
+    /// The model versions the actor runs.
+    pub fn model_versions(&self) -> BTreeMap<String, u64> {
+        self.models
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
     }
 
     /// Tick durations so far (wall clock).

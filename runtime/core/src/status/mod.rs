@@ -33,11 +33,11 @@ pub const PERIOD: Duration = Duration::from_millis(500);
 const RATE_WINDOW: Duration = Duration::from_secs(5);
 
 /// The iceoryx2 flavour of the status services.
-type Svc = iceoryx2::prelude::ipc_threadsafe::Service;
+pub(crate) type Svc = iceoryx2::prelude::ipc_threadsafe::Service;
 
 /// An iceoryx2 node for publishing or reading statuses, after removing what dead processes
 /// left behind (so their stale status services go too).
-fn shm_node() -> Result<iceoryx2::node::Node<Svc>, String> {
+pub(crate) fn shm_node() -> Result<iceoryx2::node::Node<Svc>, String> {
     use iceoryx2::prelude::*;
     crate::transport::shm::quiet_iceoryx2_logs();
     let node = NodeBuilder::new()
@@ -115,6 +115,18 @@ pub struct ActorStatus {
     pub last_error: Option<String>,
     /// How long ago it happened, seconds.
     pub last_error_age_s: Option<f64>,
+    /// Median wake-up latency of a periodic thread actor, µs (woke after its deadline by).
+    #[serde(default)]
+    pub wake_p50_us: Option<f64>,
+    /// 99th percentile wake-up latency, µs.
+    #[serde(default)]
+    pub wake_p99_us: Option<f64>,
+    /// Largest wake-up latency, µs.
+    #[serde(default)]
+    pub wake_max_us: Option<f64>,
+    /// The model versions it runs (hot-swapping actors), by model name.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub models: std::collections::BTreeMap<String, u64>,
 }
 
 /// One actor as the board shows it.
@@ -213,6 +225,14 @@ impl Board {
                         .as_ref()
                         .map(|e| now.duration_since(e.at).as_secs_f64()),
                     last_error: last.map(|e| e.message),
+                    wake_p50_us: a.live.wakeups().quantile(0.5).map(us),
+                    wake_p99_us: a.live.wakeups().quantile(0.99).map(us),
+                    wake_max_us: a
+                        .live
+                        .wakeups()
+                        .quantile(0.5)
+                        .map(|_| us(a.live.wakeups().max())),
+                    models: a.live.model_versions(),
                 }
             })
             .collect();

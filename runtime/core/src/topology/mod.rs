@@ -23,7 +23,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 pub use hosts::SecuritySpec;
-pub use schema::{ClockMode, ExecClass, HostMode, RestartPolicy};
+pub use schema::{ClockMode, ExecClass, HostMode, OverrunPolicy, RestartPolicy};
 pub use yaml::{Node, Pos};
 
 use crate::registry::Registry;
@@ -128,6 +128,8 @@ pub struct ActorSpec {
     pub priority: Option<u8>,
     /// CPU to pin to, if asked for.
     pub cpu: Option<usize>,
+    /// What a periodic thread actor does when it falls a period behind.
+    pub overrun: OverrunPolicy,
     /// The node holding it.
     pub node: String,
     /// Its raw, checked parameters.

@@ -104,6 +104,17 @@ pub(crate) struct NodeDecl {
     pub restart: Option<Spanned<RestartPolicy>>,
 }
 
+/// What a periodic thread actor does when it falls a whole period behind.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OverrunPolicy {
+    /// Drop the missed periods (counted as overruns) and go on from the next deadline.
+    #[default]
+    Skip,
+    /// Run the missed periods back to back until the actor is on time again.
+    CatchUp,
+}
+
 /// What the supervisor does when a node's process ends.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -136,6 +147,8 @@ pub(crate) struct ActorDecl {
     pub priority: Option<Spanned<u8>>,
     #[serde(default)]
     pub cpu: Option<Spanned<usize>>,
+    #[serde(default)]
+    pub overrun: Option<Spanned<OverrunPolicy>>,
     #[serde(default)]
     #[allow(dead_code)] // read by layer 5 from the tree, with positions
     pub params: Option<IgnoredAny>,

@@ -420,6 +420,14 @@ fn actor_spec(
             );
         }
     }
+    if let Some(o) = &decl.overrun
+        && (class == ExecClass::Async || !matches!(trigger, Trigger::Rate { .. }))
+    {
+        d.push(
+            o.pos,
+            "`overrun` applies to periodic realtime and thread actors only",
+        );
+    }
     let compute_time = match &decl.compute_time_ms {
         None => DEFAULT_COMPUTE_TIME,
         Some(c) if class != ExecClass::Async => {
@@ -446,6 +454,7 @@ fn actor_spec(
         compute_time,
         priority: decl.priority.as_ref().map(|p| p.value),
         cpu: decl.cpu.as_ref().map(|c| c.value),
+        overrun: decl.overrun.as_ref().map(|o| o.value).unwrap_or_default(),
         node: String::new(),
         params,
         pos,
