@@ -479,7 +479,7 @@ fn the_policy_keeps_ticking_while_the_trainer_link_is_down_and_takes_weights_aft
     let none = lab.dir.join("no-certs");
     let mut gpu = lab.up('b', &file, "gpu", &none, &[]);
     let mut robot = lab.up('a', &file, "robot", &none, &[]);
-    let loaded = "policy weights loaded";
+    let loaded = "swapped in (was";
     robot.wait_for(loaded, 3);
     // Its status shows the swaps (over iceoryx2 here, the trainer's over zenoh).
     let status = lab.status('a', &file, "robot", &none);
