@@ -119,8 +119,9 @@ impl Actor for Policy {
         PortSpec::blob_input(
             "weights",
             runtime_core::transport::InputMode::Queue(16),
-            "safetensors weight offers",
-        ),
+            "safetensors weight offers (none: only `runtime swap` gives weights)",
+        )
+        .optional(),
         PortSpec::output::<Command>("command", "η* (Cartesian) or u* (motor speeds)"),
         PortSpec::output::<ModelStatus>("status", "the version each model runs"),
         PortSpec::output::<SwapEvent>("swaps", "each swap, rollback and refusal"),
