@@ -25,7 +25,7 @@ impl Tap for Swaps {
     fn published(&self, key: &TopicKey, _type_name: &'static str, bytes: &[u8]) {
         if key.actor == "policy"
             && key.port == "swaps"
-            && let Ok(e) = SwapEvent::from_bytes(bytes)
+            && let Some(e) = SwapEvent::from_bytes(bytes)
             && let Ok(mut v) = self.0.lock()
         {
             v.push(e);
@@ -61,9 +61,21 @@ fn parse_cyclictest(out: &str) -> Option<Cyclic> {
     for line in out.lines() {
         let mut words = line.split_whitespace();
         if line.starts_with("# Histogram Overflows") {
-            overflows = line.split(':').nth(1)?.split_whitespace().next()?.parse().ok()?;
+            overflows = line
+                .split(':')
+                .nth(1)?
+                .split_whitespace()
+                .next()?
+                .parse()
+                .ok()?;
         } else if line.starts_with("# Max Latencies") {
-            max_us = line.split(':').nth(1)?.split_whitespace().next()?.parse().ok()?;
+            max_us = line
+                .split(':')
+                .nth(1)?
+                .split_whitespace()
+                .next()?
+                .parse()
+                .ok()?;
         } else if let (Some(a), Some(b), None) = (words.next(), words.next(), words.next())
             && let (Ok(us), Ok(n)) = (a.parse::<u64>(), b.parse::<u64>())
         {
@@ -90,8 +102,9 @@ fn main() {
         .expect("workspace root")
         .to_owned();
     let registry = actors::registry();
-    let topology = runtime_core::topology::load(&root.join("topology/h2arm_realtime.yaml"), &registry)
-        .expect("topology/h2arm_realtime.yaml");
+    let topology =
+        runtime_core::topology::load(&root.join("topology/h2arm_realtime.yaml"), &registry)
+            .expect("topology/h2arm_realtime.yaml");
     let policy = topology
         .actors
         .iter()
@@ -119,7 +132,9 @@ fn main() {
         .stderr(Stdio::null())
         .spawn();
     if cyclictest.is_err() {
-        eprintln!("cyclictest not found (apt-get install rt-tests): running without the comparison");
+        eprintln!(
+            "cyclictest not found (apt-get install rt-tests): running without the comparison"
+        );
     }
     let swaps = Arc::new(Swaps::default());
     let options = RunOptions {
@@ -163,7 +178,10 @@ fn main() {
         );
     }
     let events = swaps.0.lock().map(|v| v.clone()).unwrap_or_default();
-    let applied: Vec<&SwapEvent> = events.iter().filter(|e| e.kind == SwapEvent::APPLIED).collect();
+    let applied: Vec<&SwapEvent> = events
+        .iter()
+        .filter(|e| e.kind == SwapEvent::APPLIED)
+        .collect();
     let worst = applied.iter().map(|e| e.latency_ns).max().unwrap_or(0);
     let period_ns = 1_000_000;
     println!(

@@ -90,14 +90,26 @@ fn weights_are_pushed_signed_refused_unsigned_and_rolled_back() {
 
     let unsigned = swap("v1.safetensors", &[]);
     assert!(!unsigned.status.success());
-    assert!(text(&unsigned).contains("refused") && text(&unsigned).contains("unsigned"), "{}", text(&unsigned));
+    assert!(
+        text(&unsigned).contains("refused") && text(&unsigned).contains("unsigned"),
+        "{}",
+        text(&unsigned)
+    );
 
     let v1 = swap("v1.safetensors", &["--sign", &key]);
     assert!(v1.status.success(), "{}", text(&v1));
-    assert!(text(&v1).contains("applied: policy runs cdl v1"), "{}", text(&v1));
+    assert!(
+        text(&v1).contains("applied: policy runs cdl v1"),
+        "{}",
+        text(&v1)
+    );
 
     let v2 = swap("v2.safetensors", &["--sign", &key]);
-    assert!(text(&v2).contains("applied: policy runs cdl v2"), "{}", text(&v2));
+    assert!(
+        text(&v2).contains("applied: policy runs cdl v2"),
+        "{}",
+        text(&v2)
+    );
 
     let stale = swap("v1.safetensors", &["--sign", &key]);
     assert!(!stale.status.success());
@@ -105,7 +117,11 @@ fn weights_are_pushed_signed_refused_unsigned_and_rolled_back() {
 
     let back = runtime(&["rollback", &file]);
     assert!(back.status.success(), "{}", text(&back));
-    assert!(text(&back).contains("runs cdl v1 (was cdl v2)"), "{}", text(&back));
+    assert!(
+        text(&back).contains("runs cdl v1 (was cdl v2)"),
+        "{}",
+        text(&back)
+    );
 
     let none = runtime(&["rollback", &file, "--wait", "2"]);
     assert!(!none.status.success(), "{}", text(&none));

@@ -343,9 +343,12 @@ pub fn metadata(bytes: &[u8]) -> Result<BTreeMap<String, String>, Refusal> {
     Ok(parse_header(bytes)?.metadata)
 }
 
+/// A tensor's shape and values.
+pub type Tensor = (Vec<usize>, Vec<f32>);
+
 /// The `F32` tensors of a safetensors file: name → (shape, values), bounds-checked. For small
 /// models and tools; a model's own loader checks names and shapes against its architecture.
-pub fn tensors_f32(bytes: &[u8]) -> Result<BTreeMap<String, (Vec<usize>, Vec<f32>)>, Refusal> {
+pub fn tensors_f32(bytes: &[u8]) -> Result<BTreeMap<String, Tensor>, Refusal> {
     let h = parse_header(bytes)?;
     let data = &bytes[h.data_start..];
     let mut out = BTreeMap::new();
