@@ -6,6 +6,8 @@
 //! - [`h2arm`]: the H₂Arm reaching study (BSP teacher, GRU behavioural cloning).
 //! - [`continuum`]: the continuum robot (augmented neural ODE from 25 samples, MPPI control).
 //! - [`fastmath`]: the fast `exp` the networks' activations share.
+//! - [`nn`]: allocation-free LSTM and MLP inference from PyTorch-named safetensors, with
+//!   candle references.
 //!
 //! [`registry`] returns every kind, as `runtime kinds` lists them.
 
@@ -13,6 +15,7 @@ pub mod continuum;
 pub mod demo;
 pub mod fastmath;
 pub mod h2arm;
+pub mod nn;
 
 use runtime_core::Registry;
 
