@@ -40,6 +40,9 @@ pub struct TrainerParams {
     /// Simulated cost of one optimiser step, µs (deterministic mode).
     #[serde(default = "default_cost")]
     pub cost_per_step_us: f64,
+    /// Sign the offers with this Ed25519 key (`runtime keygen`), for controllers that trust it.
+    #[serde(default)]
+    pub signing_key: Option<PathBuf>,
 }
 
 fn baseline_default() -> TrainConfig {
@@ -88,6 +91,7 @@ pub struct Trainer {
     encoders: Input<Vector3>,
     setup: Input<EpisodeSetup>,
     weights: Output<Blob>,
+    signer: runtime_core::swap::Signer,
     /// The recorded demonstrations.
     pub samples: Vec<Sample>,
     last_observation: u64,
@@ -146,7 +150,8 @@ impl Trainer {
             );
             let bytes = weights
                 .to_safetensors()
-                .map_err(|e| ActorError::Source(Box::new(e)))?;
+                .map_err(|e| ActorError::Source(Box::new(e)))
+                .and_then(|b| self.signer.sign(b))?;
             if let Some(dir) = &self.p.out_dir {
                 let path = dir.join(format!("{name}.safetensors"));
                 match std::fs::create_dir_all(dir).and_then(|()| std::fs::write(&path, &bytes)) {
@@ -176,6 +181,7 @@ impl Actor for Trainer {
             encoders: ports.input("encoders")?,
             setup: ports.input("setup")?,
             weights: ports.blob_output("weights")?,
+            signer: runtime_core::swap::Signer::new(p.signing_key.as_deref())?,
             samples: Vec::new(),
             last_observation: 0,
             trained_request: 0,

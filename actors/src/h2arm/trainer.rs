@@ -48,6 +48,9 @@ pub struct TrainerParams {
     /// Simulated cost of one sample in one epoch, µs (deterministic mode).
     #[serde(default = "default_cost")]
     pub cost_per_sample_us: f64,
+    /// Sign the offers with this Ed25519 key (`runtime keygen`), for policies that trust it.
+    #[serde(default)]
+    pub signing_key: Option<PathBuf>,
 }
 
 fn default_cost() -> f64 {
@@ -100,6 +103,7 @@ pub struct Trainer {
     trained_request: u64,
     version: u64,
     busy: Duration,
+    signer: runtime_core::swap::Signer,
 }
 
 impl Trainer {
@@ -180,7 +184,8 @@ impl Trainer {
                 .weights(self.version)
                 .map_err(|e| ActorError::Source(Box::new(e)))?
                 .to_safetensors(&spec)
-                .map_err(|e| ActorError::Source(Box::new(e)))?;
+                .map_err(|e| ActorError::Source(Box::new(e)))
+                .and_then(|b| self.signer.sign(b))?;
             if let Some(dir) = &self.p.out_dir {
                 let path = dir.join(format!("{}.safetensors", spec.name));
                 let written =
@@ -216,6 +221,7 @@ impl Actor for Trainer {
             setup: ports.input("setup")?,
             events: ports.input("episodes")?,
             weights: ports.blob_output("weights")?,
+            signer: runtime_core::swap::Signer::new(p.signing_key.as_deref())?,
             recording: BTreeMap::new(),
             trajectories: Vec::new(),
             last_obs: None,

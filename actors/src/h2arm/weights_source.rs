@@ -21,6 +21,9 @@ use super::policy::check_models;
 pub struct WeightsSourceParams {
     /// The models to make weights for (the policy's list).
     pub models: Vec<ModelSpec>,
+    /// Sign the offers with this Ed25519 key (`runtime keygen`), for policies that trust it.
+    #[serde(default)]
+    pub signing_key: Option<std::path::PathBuf>,
 }
 
 impl Params for WeightsSourceParams {
@@ -34,6 +37,7 @@ pub struct WeightsSource {
     models: Vec<ModelSpec>,
     weights: Output<Blob>,
     version: u64,
+    signer: runtime_core::swap::Signer,
 }
 
 impl Actor for WeightsSource {
@@ -45,6 +49,7 @@ impl Actor for WeightsSource {
 
     fn build(p: WeightsSourceParams, ports: &mut Ports) -> Result<Self, BuildError> {
         Ok(Self {
+            signer: runtime_core::swap::Signer::new(p.signing_key.as_deref())?,
             models: p.models,
             weights: ports.blob_output("weights")?,
             version: 0,
@@ -59,7 +64,8 @@ impl Actor for WeightsSource {
                 .and_then(|net| net.weights(self.version))
                 .map_err(|e| ActorError::Source(Box::new(e)))?
                 .to_safetensors(spec)
-                .map_err(|e| ActorError::Source(Box::new(e)))?;
+                .map_err(|e| ActorError::Source(Box::new(e)))
+                .and_then(|b| self.signer.sign(b))?;
             self.weights.publish(Blob::new("safetensors", bytes))?;
         }
         tracing::info!(version = self.version, "weights offered");

@@ -610,3 +610,26 @@ pub fn seal(
 pub fn offer_blob(bytes: Vec<u8>) -> Blob {
     Blob::new("safetensors", bytes)
 }
+
+/// What a trainer signs its offers with: a trainer's `signing_key` parameter, read once.
+#[derive(Debug, Default)]
+pub struct Signer(Option<SigningKey>);
+
+impl Signer {
+    /// Reads the key at `path`, if one is given.
+    pub fn new(path: Option<&std::path::Path>) -> Result<Self, BuildError> {
+        path.map(SigningKey::read)
+            .transpose()
+            .map(Self)
+            .map_err(|e| BuildError::Invalid(format!("`signing_key`: {e}")))
+    }
+
+    /// `bytes` (a sealed safetensors file), signed if there is a key.
+    pub fn sign(&self, bytes: Vec<u8>) -> Result<Vec<u8>, ActorError> {
+        match &self.0 {
+            None => Ok(bytes),
+            Some(key) => seal(&bytes, None, Some(key))
+                .map_err(|e| ActorError::failed(format!("signing the weights: {e}"))),
+        }
+    }
+}

@@ -373,3 +373,21 @@ fn offers_name_what_they_are_and_seal_is_stable() {
     assert_eq!(t["b"], (vec![2], vec![3.0, 4.0]));
     let _unused: Option<Input<Blob>> = None;
 }
+
+#[test]
+fn a_trainer_signer_signs_what_a_trusting_policy_takes() {
+    let dir = std::env::temp_dir().join(format!("rt-swap-signer-{}", std::process::id()));
+    let (key, public) = keys::write_pair(&dir).expect("keys");
+    let trusted = TrustedKey::read(&public).expect("public key");
+    let signer = Signer::new(Some(&key)).expect("signer");
+    let signed = signer.sign(weights(3, [1.0, 1.0], [0.0, 0.0])).expect("sign");
+    assert!(offer::inspect(&signed, Some(&trusted)).expect("trusted").signed);
+    let plain = Signer::new(None).expect("no key");
+    let unsigned = plain.sign(weights(3, [1.0, 1.0], [0.0, 0.0])).expect("as is");
+    assert_eq!(
+        offer::inspect(&unsigned, Some(&trusted)).map(|o| o.signed),
+        Err(Refusal::Unsigned(trusted.name().to_owned()))
+    );
+    assert!(Signer::new(Some(&dir.join("missing.key"))).is_err());
+    let _ = std::fs::remove_dir_all(dir);
+}
