@@ -380,10 +380,18 @@ fn a_trainer_signer_signs_what_a_trusting_policy_takes() {
     let (key, public) = keys::write_pair(&dir).expect("keys");
     let trusted = TrustedKey::read(&public).expect("public key");
     let signer = Signer::new(Some(&key)).expect("signer");
-    let signed = signer.sign(weights(3, [1.0, 1.0], [0.0, 0.0])).expect("sign");
-    assert!(offer::inspect(&signed, Some(&trusted)).expect("trusted").signed);
+    let signed = signer
+        .sign(weights(3, [1.0, 1.0], [0.0, 0.0]))
+        .expect("sign");
+    assert!(
+        offer::inspect(&signed, Some(&trusted))
+            .expect("trusted")
+            .signed
+    );
     let plain = Signer::new(None).expect("no key");
-    let unsigned = plain.sign(weights(3, [1.0, 1.0], [0.0, 0.0])).expect("as is");
+    let unsigned = plain
+        .sign(weights(3, [1.0, 1.0], [0.0, 0.0]))
+        .expect("as is");
     assert_eq!(
         offer::inspect(&unsigned, Some(&trusted)).map(|o| o.signed),
         Err(Refusal::Unsigned(trusted.name().to_owned()))
