@@ -20,7 +20,7 @@
 //! the same bits.
 //!
 //! Weights are read from safetensors with PyTorch's names ([`tensors`]), so a file written by
-//! `safetensors.torch.save_file(module.state_dict())` or by candle loads as is; [`reference`]
+//! `safetensors.torch.save_file(module.state_dict())` or by candle loads as is; [`mod@reference`]
 //! holds candle implementations of the same networks, which the tests compare against and the
 //! `inference` bench races. `docs/inference.md` has the export recipe and the measured times.
 //!
@@ -28,7 +28,7 @@
 //! - [`tensors`]: the checked safetensors reader and its error.
 //! - [`lstm`]: [`LstmSpec`], [`LstmInference`] (whole sequences and streaming steps).
 //! - [`mlp`]: [`MlpSpec`], [`Activation`], [`MlpInference`].
-//! - [`reference`]: the candle networks and random weights written with candle.
+//! - [`mod@reference`]: the candle networks and random weights written with candle.
 //! - [`kernels`]: the padded matrix and activations they share.
 
 pub mod kernels;

@@ -2,7 +2,7 @@
 //! reference the engines are tested against and the baseline the `inference` bench races.
 //!
 //! They use candle-nn's own layers ([`candle_nn::rnn::lstm`], [`candle_nn::rnn::gru`],
-//! [`candle_nn::linear`]), not a port of our loops, so that a shared misreading of PyTorch's
+//! [`candle_nn::linear()`]), not a port of our loops, so that a shared misreading of PyTorch's
 //! layout would show as a mismatch against the PyTorch fixtures. Their tensors are plain
 //! (not `Var`s), so candle records no graph for gradients: this is candle's forward as fast as it
 //! runs on the CPU.
