@@ -156,7 +156,7 @@ pub fn render(found: &Found, topology: Option<&Topology>, asked: Option<&Vec<Str
         );
         let _ = writeln!(
             s,
-            "  {:<18} {:<8} {:<14} {:>9} {:>9} {:>9} {:>9} {:>9} {:>6} {:>6} {:>5}  last error",
+            "  {:<18} {:<8} {:<14} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>6} {:>6} {:>5}  last error",
             "actor",
             "class",
             "trigger",
@@ -165,6 +165,7 @@ pub fn render(found: &Found, topology: Option<&Topology>, asked: Option<&Vec<Str
             "p50 µs",
             "p99 µs",
             "max µs",
+            "wake p99",
             "misses",
             "drops",
             "swaps"
@@ -172,7 +173,7 @@ pub fn render(found: &Found, topology: Option<&Topology>, asked: Option<&Vec<Str
         for a in &n.actors {
             let _ = writeln!(
                 s,
-                "  {:<18} {:<8} {:<14} {:>9.1} {:>9} {:>9} {:>9} {:>9} {:>6} {:>6} {:>5}  {}",
+                "  {:<18} {:<8} {:<14} {:>9.1} {:>9} {:>9} {:>9} {:>9} {:>9} {:>6} {:>6} {:>5}  {}",
                 a.name,
                 a.class,
                 a.trigger,
@@ -181,11 +182,17 @@ pub fn render(found: &Found, topology: Option<&Topology>, asked: Option<&Vec<Str
                 micros(a.tick_p50_us),
                 micros(a.tick_p99_us),
                 micros(a.tick_max_us),
+                micros(a.wake_p99_us),
                 a.deadline_misses,
                 a.queue_drops,
                 a.swaps,
                 last_error(a)
             );
+            if !a.models.is_empty() {
+                let models: Vec<String> =
+                    a.models.iter().map(|(m, v)| format!("{m} v{v}")).collect();
+                let _ = writeln!(s, "  {:<18} runs {}", "", models.join(", "));
+            }
         }
         let _ = writeln!(s);
     }

@@ -399,3 +399,74 @@ fn a_trainer_signer_signs_what_a_trusting_policy_takes() {
     assert!(Signer::new(Some(&dir.join("missing.key"))).is_err());
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// The wall-clock path: the loader on its own thread takes thousands of offers while a loop
+/// ticks as fast as it can; every action is exactly the one of a whole model (w = b = version),
+/// and versions only go forward.
+#[test]
+fn thousands_of_offers_through_the_loader_thread_never_tear_an_action() {
+    const OFFERS: u64 = 2000;
+    let (t, clock) = (InProcess::new(), Clock::wall());
+    let key = TopicKey::new("t", "trainer", "weights");
+    let mut ports = Ports::for_test(
+        "t",
+        "policy",
+        PORTS,
+        &[("weights", key.clone())],
+        t.clone(),
+        clock.clone(),
+    );
+    let mut swap = HotSwap::new(
+        &mut ports,
+        "weights",
+        None,
+        vec![ModelSlot {
+            name: "arm".into(),
+            architecture: ARCH.into(),
+        }],
+        &SwapConfig::default(),
+        2,
+        Box::new(build_affine),
+    )
+    .expect("hot swap");
+    let mut ctx = Context::new("policy", 1, clock, None, Arc::new(RunControl::default()));
+    swap.start(&ctx).expect("start");
+    let mut offers = t.blob_publisher(&key).expect("publisher");
+    let files: Vec<Vec<u8>> = (1..=OFFERS)
+        .map(|v| weights(v, [v as f32; 2], [v as f32; 2]))
+        .collect();
+    let sender = std::thread::spawn(move || {
+        for f in files {
+            // The queue holds 16 and drops the oldest when full; the newest always arrives.
+            offers.send(&Blob::new("safetensors", f)).expect("send");
+            std::thread::sleep(std::time::Duration::from_micros(50));
+        }
+    });
+    let (mut last, mut swaps) = (0.0, 0u64);
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while last < OFFERS as f64 {
+        assert!(std::time::Instant::now() < deadline, "stuck at version {last}");
+        swap.boundary(&mut ctx).expect("boundary");
+        let mut out = [0.0; 2];
+        if swap
+            .act(&mut ctx, 0, &mut out, |m, o| {
+                for i in 0..2 {
+                    o[i] = f64::from(m.w[i]) * 1.0 + f64::from(m.b[i]);
+                }
+            })
+            .expect("act")
+            == Acted::Fresh
+        {
+            let v = out[0] / 2.0;
+            assert_eq!(out, [2.0 * v; 2], "a whole model");
+            assert!(v >= last, "versions go forward: {last} then {v}");
+            if v > last {
+                swaps += 1;
+            }
+            last = v;
+        }
+    }
+    sender.join().expect("sender");
+    swap.stop();
+    assert!(swaps > 10, "many swaps were seen: {swaps}");
+}
