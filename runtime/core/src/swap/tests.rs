@@ -445,13 +445,16 @@ fn thousands_of_offers_through_the_loader_thread_never_tear_an_action() {
     let (mut last, mut swaps) = (0.0, 0u64);
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
     while last < OFFERS as f64 {
-        assert!(std::time::Instant::now() < deadline, "stuck at version {last}");
+        assert!(
+            std::time::Instant::now() < deadline,
+            "stuck at version {last}"
+        );
         swap.boundary(&mut ctx).expect("boundary");
         let mut out = [0.0; 2];
         if swap
             .act(&mut ctx, 0, &mut out, |m, o| {
-                for i in 0..2 {
-                    o[i] = f64::from(m.w[i]) * 1.0 + f64::from(m.b[i]);
+                for (i, v) in o.iter_mut().enumerate() {
+                    *v = f64::from(m.w[i]) + f64::from(m.b[i]);
                 }
             })
             .expect("act")
