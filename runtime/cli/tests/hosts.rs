@@ -459,9 +459,17 @@ fn ticks(run: &Run, actor: &str) -> Option<(u64, u64)> {
     run.seen.iter().rev().find_map(|l| {
         let w: Vec<&str> = l.split_whitespace().collect();
         match w.as_slice() {
-            [name, _class, ticks, _errors, overruns, _misses, _max] if *name == actor => {
-                Some((ticks.parse().ok()?, overruns.parse().ok()?))
-            }
+            [
+                name,
+                _class,
+                ticks,
+                _errors,
+                overruns,
+                _misses,
+                _max,
+                _wake,
+                ..,
+            ] if *name == actor => Some((ticks.parse().ok()?, overruns.parse().ok()?)),
             _ => None,
         }
     })

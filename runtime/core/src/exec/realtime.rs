@@ -125,6 +125,12 @@ pub(crate) fn periodic_loop(
     let now = std::time::Instant::now();
     let mut deadline = mono_ns() + start.saturating_duration_since(now).as_nanos() as u64;
     deadline = deadline.saturating_sub(now.saturating_duration_since(start).as_nanos() as u64);
+    // Periods that passed while the run was still starting (slow start hooks) were never the
+    // actor's to run: begin at the next one, in phase, without counting them as late.
+    let ready = mono_ns();
+    if ready > deadline {
+        deadline += (ready - deadline).div_ceil(period_ns) * period_ns;
+    }
     while let Some(late) = wait(deadline, control) {
         inst.live.woke_late(Duration::from_nanos(late));
         IN_TICK.with(|t| t.set(realtime));
