@@ -10,6 +10,7 @@ mod lockstep;
 mod logging;
 mod messages;
 mod plot;
+mod recording;
 mod status;
 mod summary;
 mod supervisor;
@@ -26,6 +27,8 @@ use anyhow::Context as _;
 use clap::{Parser, Subcommand, ValueEnum};
 use runtime_core::exec::{self, RunOptions, RunReport};
 use runtime_core::topology::{self, ClockMode, Topology, TopologyError};
+
+use recording::{finish_recording, node_recording, report, report_after_run, start_recording};
 
 /// Default simulated duration when neither the command line nor the topology gives one.
 const DEFAULT_SIM_SECONDS: f64 = 60.0;
@@ -411,67 +414,6 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 
 /// Writes the report of a recorded run next to the recording (`DIR/report/`), if this build
 /// knows the system; says where.
-fn report_after_run(files: &[PathBuf]) {
-    let Some(dir) = files.first().and_then(|f| f.parent()) else {
-        return;
-    };
-    let out = dir.join("report");
-    let recognised = files
-        .iter()
-        .filter_map(|f| runtime_core::record::read(f).ok())
-        .flat_map(|(m, _)| m)
-        .collect::<Vec<_>>();
-    let mut messages = recognised;
-    messages.sort_by_key(|m| m.log_time);
-    let Some(report) = actors::report(&messages) else {
-        return;
-    };
-    match plot::write(&report, &out) {
-        Ok(files) => eprintln!(
-            "report of the run: {} ({} files)",
-            out.join("summary.md").display(),
-            files.len()
-        ),
-        Err(e) => tracing::warn!("writing the report failed: {e:#}"),
-    }
-}
-
-fn report(files: &[PathBuf], out: &Path) -> anyhow::Result<ExitCode> {
-    let mut messages = Vec::new();
-    for f in files {
-        let (mut m, complete) = runtime_core::record::read(f)?;
-        if !complete {
-            tracing::warn!(
-                "{} ends early (a killed run?): reporting its {} complete messages",
-                f.display(),
-                m.len()
-            );
-        }
-        messages.append(&mut m);
-    }
-    messages.sort_by_key(|m| m.log_time);
-    let Some(report) = actors::report(&messages) else {
-        anyhow::bail!(
-            "no system this build knows how to report on is in {} ({} messages)",
-            files
-                .iter()
-                .map(|f| f.display().to_string())
-                .collect::<Vec<_>>()
-                .join(", "),
-            messages.len()
-        );
-    };
-    let written = plot::write(&report, out)?;
-    println!("{}", report.table.markdown());
-    println!(
-        "report: {} files in {} (summary: {})",
-        written.len(),
-        out.display(),
-        out.join("summary.md").display()
-    );
-    Ok(ExitCode::SUCCESS)
-}
-
 /// Stops on the first Ctrl-C (or SIGTERM); exits at once on the second.
 fn install_ctrlc() -> anyhow::Result<Arc<AtomicBool>> {
     let interrupt = Arc::new(AtomicBool::new(false));
@@ -520,45 +462,6 @@ struct Identity<'a> {
 }
 
 /// Starts a recorder if `path` is given, for the topics the topology's `record:` names.
-fn start_recording(
-    t: &Topology,
-    path: Option<&Path>,
-    sim: bool,
-) -> anyhow::Result<Option<Arc<runtime_core::record::Recorder>>> {
-    let Some(path) = path else { return Ok(None) };
-    let topics = t
-        .record
-        .as_ref()
-        .and_then(|r| r.topics.clone())
-        .map(|t| t.into_iter().collect());
-    let codecs = runtime_core::record::codecs(&actors::registry());
-    let recorder = runtime_core::record::Recorder::create(path, codecs, topics)?;
-    if sim {
-        recorder.wait_when_full();
-    }
-    tracing::info!("recording to {}", path.display());
-    Ok(Some(recorder))
-}
-
-fn finish_recording(
-    recorder: Option<Arc<runtime_core::record::Recorder>>,
-    path: Option<&Path>,
-) -> anyhow::Result<()> {
-    if let (Some(r), Some(path)) = (recorder, path) {
-        let n = r.finish()?;
-        eprintln!("recorded {n} messages to {}", path.display());
-    }
-    Ok(())
-}
-
-/// `RUN.mcap` → `RUN.NODE.mcap`: one recording per node process.
-fn node_recording(path: &Path, node: &str) -> PathBuf {
-    let stem = path
-        .file_stem()
-        .map_or_else(|| "run".into(), |s| s.to_string_lossy().into_owned());
-    path.with_file_name(format!("{stem}.{node}.mcap"))
-}
-
 fn up_nodes(
     t: &Topology,
     file: &Path,
