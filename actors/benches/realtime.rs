@@ -58,24 +58,21 @@ impl Cyclic {
 fn parse_cyclictest(out: &str) -> Option<Cyclic> {
     let mut rows = Vec::new();
     let (mut overflows, mut max_us) = (0, 0);
+    // `# Name: 00012` (the first number after the colon).
+    let value = |line: &str| -> Option<u64> {
+        line.split(':')
+            .nth(1)?
+            .split_whitespace()
+            .next()?
+            .parse()
+            .ok()
+    };
     for line in out.lines() {
         let mut words = line.split_whitespace();
         if line.starts_with("# Histogram Overflows") {
-            overflows = line
-                .split(':')
-                .nth(1)?
-                .split_whitespace()
-                .next()?
-                .parse()
-                .ok()?;
+            overflows = value(line)?;
         } else if line.starts_with("# Max Latencies") {
-            max_us = line
-                .split(':')
-                .nth(1)?
-                .split_whitespace()
-                .next()?
-                .parse()
-                .ok()?;
+            max_us = value(line)?;
         } else if let (Some(a), Some(b), None) = (words.next(), words.next(), words.next())
             && let (Ok(us), Ok(n)) = (a.parse::<u64>(), b.parse::<u64>())
         {

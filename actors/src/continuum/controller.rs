@@ -87,8 +87,6 @@ pub struct Controller {
     reference_out: Output<Vector3>,
     /// One slot per kind, in [`MODEL_KINDS`] order.
     models: HotSwap<ForwardModel>,
-    /// What [`ModelStatus`] last said (versions, refusals).
-    shown: Option<([u64; 3], u64)>,
     mppi: [Mppi; 2],
     episode: Option<Episode>,
     reference: Vec<V3>,
@@ -96,15 +94,12 @@ pub struct Controller {
 
 impl Controller {
     fn publish_status(&mut self) -> Result<(), ActorError> {
-        let versions: [u64; 3] = std::array::from_fn(|k| self.models.version(k));
-        let now = (versions, self.models.refused());
-        if self.shown != Some(now) {
+        if self.models.take_change() {
             self.status.publish(ModelStatus {
-                versions,
-                refused: now.1,
+                versions: self.models.versions::<3>(),
+                refused: self.models.refused(),
                 ..Default::default()
             })?;
-            self.shown = Some(now);
         }
         Ok(())
     }
@@ -172,7 +167,6 @@ impl Actor for Controller {
             status: ports.output("status")?,
             reference_out: ports.output("reference")?,
             models,
-            shown: None,
             reference: vec![[0.0; 3]; p.mppi.horizon],
             mppi: [Mppi::new(jac), Mppi::new(full)],
             episode: None,

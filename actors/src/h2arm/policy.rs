@@ -84,24 +84,16 @@ pub struct Policy {
     setup: Input<EpisodeSetup>,
     command: Output<Command>,
     status: Output<ModelStatus>,
-    /// What [`ModelStatus`] last said (versions, refusals).
-    shown: Option<([u64; MAX_MODELS], u64)>,
 }
 
 impl Policy {
     fn publish_status(&mut self) -> Result<(), ActorError> {
-        let mut versions = [0; MAX_MODELS];
-        for (k, v) in versions.iter_mut().enumerate().take(self.slots.len()) {
-            *v = self.models.version(k);
-        }
-        let now = (versions, self.models.refused());
-        if self.shown != Some(now) {
+        if self.models.take_change() {
             self.status.publish(ModelStatus {
-                versions,
-                refused: now.1,
+                versions: self.models.versions::<MAX_MODELS>(),
+                refused: self.models.refused(),
                 ..Default::default()
             })?;
-            self.shown = Some(now);
         }
         Ok(())
     }
@@ -165,7 +157,6 @@ impl Actor for Policy {
             setup: ports.input("setup")?,
             command: ports.output("command")?,
             status: ports.output("status")?,
-            shown: None,
         })
     }
 

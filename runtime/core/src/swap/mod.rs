@@ -39,13 +39,13 @@ use std::thread::JoinHandle;
 use serde::Deserialize;
 
 use crate::actor::{ActorError, Context};
-use crate::message::{Blob, Header};
+use crate::message::Header;
 use crate::port::{BuildError, Output, Ports};
 pub use control::{ControlSender, key as control_key};
 use handoff::{Handoff, Note, Staged};
 pub use keys::{SigningKey, TrustedKey};
 use loader::Loader;
-pub use offer::{Offer, Refusal};
+pub use offer::{Offer, Refusal, seal};
 
 crate::message! {
     /// One step of the hot-swap protocol of a policy actor.
@@ -199,7 +199,6 @@ enum Mode<M: Send + 'static> {
 /// The hot-swappable models of one actor; see the module docs.
 pub struct HotSwap<M: Send + 'static> {
     slots: Vec<Active<M>>,
-    names: Vec<String>,
     shared: Arc<Handoff<M>>,
     mode: Mode<M>,
     shadow_ticks: u32,
@@ -208,6 +207,9 @@ pub struct HotSwap<M: Send + 'static> {
     scratch: Vec<f64>,
     events: Option<Output<SwapEvent>>,
     refused: u64,
+    /// Events published so far, and the count at the last [`take_change`](Self::take_change).
+    changes: u64,
+    shown: Option<u64>,
 }
 
 impl<M: Send + 'static> HotSwap<M> {
@@ -227,7 +229,6 @@ impl<M: Send + 'static> HotSwap<M> {
         let shared = Arc::new(Handoff::new(slots.len()));
         let input = ports.blob_input(offers)?;
         let events = events.map(|e| ports.output(e)).transpose()?;
-        let names = slots.iter().map(|s| s.name.clone()).collect();
         let loader = Loader::new(
             input,
             slots.clone(),
@@ -247,7 +248,6 @@ impl<M: Send + 'static> HotSwap<M> {
                     candidate: None,
                 })
                 .collect(),
-            names,
             shared,
             mode: Mode::Idle(Box::new(loader)),
             shadow_ticks: config.shadow_ticks,
@@ -256,6 +256,8 @@ impl<M: Send + 'static> HotSwap<M> {
             scratch: vec![0.0; max_outputs],
             events,
             refused: 0,
+            changes: 0,
+            shown: None,
         })
     }
 
@@ -325,7 +327,7 @@ impl<M: Send + 'static> HotSwap<M> {
             loader.poll();
         }
         while let Some(n) = self.shared.to_rt.pop() {
-            self.publish(ctx, n)?;
+            self.publish_at(n, ctx.ticks())?;
         }
         let inline = matches!(self.mode, Mode::Inline(_));
         for slot in 0..self.slots.len() {
@@ -552,14 +554,12 @@ impl<M: Send + 'static> HotSwap<M> {
         if let Mode::Inline(loader) = &mut self.mode {
             loader.drain_notes();
         }
-        self.publish_at(ctx, note, tick)
+        self.publish_at(note, tick)
     }
 
-    fn publish(&mut self, ctx: &mut Context, note: Note) -> Result<(), ActorError> {
-        self.publish_at(ctx, note, ctx.ticks())
-    }
-
-    fn publish_at(&mut self, _ctx: &mut Context, n: Note, tick: u64) -> Result<(), ActorError> {
+    /// Publishes `n` as an event acting from `tick`.
+    fn publish_at(&mut self, n: Note, tick: u64) -> Result<(), ActorError> {
+        self.changes += 1;
         if n.kind == SwapEvent::REFUSED {
             self.refused += 1;
         }
@@ -585,9 +585,17 @@ impl<M: Send + 'static> HotSwap<M> {
         self.refused
     }
 
-    /// The slot names, in order.
-    pub fn names(&self) -> &[String] {
-        &self.names
+    /// The versions the first `N` slots run (0: none), for a status message.
+    pub fn versions<const N: usize>(&self) -> [u64; N] {
+        std::array::from_fn(|k| self.version(k))
+    }
+
+    /// Whether anything happened (a swap, rollback or refusal) since the last call: when a
+    /// status message is due. True on the first call.
+    pub fn take_change(&mut self) -> bool {
+        let changed = self.shown != Some(self.changes);
+        self.shown = Some(self.changes);
+        changed
     }
 }
 
@@ -595,20 +603,6 @@ impl<M: Send + 'static> Drop for HotSwap<M> {
     fn drop(&mut self) {
         self.stop();
     }
-}
-
-/// Seals weights for offering: see [`offer::seal`].
-pub fn seal(
-    bytes: &[u8],
-    version: Option<u64>,
-    key: Option<&SigningKey>,
-) -> Result<Vec<u8>, Refusal> {
-    offer::seal(bytes, version, key)
-}
-
-/// A blob ready to send as an offer.
-pub fn offer_blob(bytes: Vec<u8>) -> Blob {
-    Blob::new("safetensors", bytes)
 }
 
 /// What a trainer signs its offers with: a trainer's `signing_key` parameter, read once.

@@ -6,7 +6,8 @@ use super::offer::{self, write_f32};
 use super::*;
 use crate::actor::RunControl;
 use crate::clock::Clock;
-use crate::port::{Input, PortSpec};
+use crate::message::Blob;
+use crate::port::PortSpec;
 use crate::transport::inproc::InProcess;
 use crate::transport::{InputMode, TopicKey, Transport};
 
@@ -58,8 +59,14 @@ struct Rig {
 }
 
 impl Rig {
+    /// A deterministic rig: the loader runs inline.
     fn new(config: SwapConfig) -> Self {
-        let (t, clock) = (InProcess::new(), Clock::sim());
+        Self::on(config, Clock::sim())
+    }
+
+    /// A rig on `clock` (wall: the loader on its own thread).
+    fn on(config: SwapConfig, clock: Clock) -> Self {
+        let t = InProcess::new();
         let key = TopicKey::new("t", "trainer", "weights");
         let mut ports = Ports::for_test(
             "t",
@@ -371,7 +378,6 @@ fn offers_name_what_they_are_and_seal_is_stable() {
     );
     let t = offer::tensors_f32(&w).expect("tensors");
     assert_eq!(t["b"], (vec![2], vec![3.0, 4.0]));
-    let _unused: Option<Input<Blob>> = None;
 }
 
 #[test]
@@ -406,32 +412,8 @@ fn a_trainer_signer_signs_what_a_trusting_policy_takes() {
 #[test]
 fn thousands_of_offers_through_the_loader_thread_never_tear_an_action() {
     const OFFERS: u64 = 2000;
-    let (t, clock) = (InProcess::new(), Clock::wall());
-    let key = TopicKey::new("t", "trainer", "weights");
-    let mut ports = Ports::for_test(
-        "t",
-        "policy",
-        PORTS,
-        &[("weights", key.clone())],
-        t.clone(),
-        clock.clone(),
-    );
-    let mut swap = HotSwap::new(
-        &mut ports,
-        "weights",
-        None,
-        vec![ModelSlot {
-            name: "arm".into(),
-            architecture: ARCH.into(),
-        }],
-        &SwapConfig::default(),
-        2,
-        Box::new(build_affine),
-    )
-    .expect("hot swap");
-    let mut ctx = Context::new("policy", 1, clock, None, Arc::new(RunControl::default()));
-    swap.start(&ctx).expect("start");
-    let mut offers = t.blob_publisher(&key).expect("publisher");
+    let rig = Rig::on(SwapConfig::default(), Clock::wall());
+    let (mut swap, mut ctx, mut offers) = (rig.swap, rig.ctx, rig.offers);
     let files: Vec<Vec<u8>> = (1..=OFFERS)
         .map(|v| weights(v, [v as f32; 2], [v as f32; 2]))
         .collect();
