@@ -5,9 +5,10 @@
 //!
 //! - **One-way latency**: ping-pong between this process and an echo process (which this
 //!   binary starts as itself), half the round trip, for payloads from 64 B to 4 MB (fixed
-//!   messages up to 64 KB, blobs above). Both sides poll; both write the payload into a loaned
-//!   sample on every send. The runtime's subscriber also copies the message out of shared
-//!   memory (actors keep values across ticks), raw iceoryx2 reads it in place.
+//!   messages up to 64 KB, blobs above). Both sides poll; both echoes forward the payload they
+//!   received, written into a freshly loaned sample. The runtime's subscriber copies a fixed
+//!   message out of shared memory first (actors keep values across ticks), raw iceoryx2 reads
+//!   it in place.
 //! - **Throughput**: a burst of fixed messages, sent back to back, into a queue(1024) subscriber
 //!   in a sink process that counts them (rate between the first and the last it received, and
 //!   how many of the burst it got: the publisher never waits, so a slower reader loses some).
@@ -112,14 +113,12 @@ fn echo_raw<M: Message>(run: &str, id: &str, count: u64) {
         .create()
         .expect("sub");
     let publ = pong.publisher_builder().create().expect("pub");
-    let mut reply = <M as bytemuck::Zeroable>::zeroed();
     for _ in 0..count {
+        // Forwards the message it got (read in place), as the runtime's echo forwards its own.
         let sample = spin(|| sub.receive().expect("receive"));
-        reply.header_mut().seq = sample.payload().header().seq;
-        drop(sample);
         publ.loan_uninit()
             .expect("loan")
-            .write_payload(reply)
+            .write_payload(*sample.payload())
             .send()
             .expect("send");
     }
@@ -151,17 +150,14 @@ fn echo_blob_raw(run: &str, count: u64, len: usize) {
         .initial_max_slice_len(len)
         .create()
         .expect("pub");
-    let reply = vec![0u8; len];
     for _ in 0..count {
+        // Forwards the payload it got, as the runtime's echo forwards its blob.
         let sample = spin(|| sub.receive().expect("receive"));
-        let first = sample.payload()[0];
-        drop(sample);
-        let mut out = publ
-            .loan_slice_uninit(len)
+        publ.loan_slice_uninit(len)
             .expect("loan")
-            .write_from_slice(&reply);
-        out.payload_mut()[0] = first;
-        out.send().expect("send");
+            .write_from_slice(sample.payload())
+            .send()
+            .expect("send");
     }
 }
 

@@ -30,6 +30,9 @@
 //! last clone is dropped, at most [`MAX_LENT`] per subscriber (beyond that, blobs are copied), so
 //! an actor that keeps blobs never starves the publisher.
 //!
+//! Every service uses iceoryx2's plain `ipc` flavour, which takes no lock inside port
+//! operations; ports are built on one thread and used on an actor's, which `Solo` makes sound.
+//!
 //! Resources of dead processes (killed with `kill -9`) are removed when a transport starts and
 //! again when a topic cannot be opened, so leftovers in `/dev/shm` never break the next run.
 
@@ -54,7 +57,9 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFac
 use super::{InputMode, Receiver, Sender, Tap, TopicKey, Transport, TransportError, Wake};
 use crate::message::{BLOB_TYPE_NAME, Blob, Bytes, Header, Message};
 
-type Svc = ipc_threadsafe::Service;
+/// The iceoryx2 flavour of every service: plain `ipc`, with no lock inside any port operation
+/// (see [`Solo`] for how its ports still move to actor threads).
+type Svc = ipc::Service;
 
 /// How often quiet publishers refresh their connections (late joiners get the last value).
 pub const HOUSEKEEPING: Duration = Duration::from_millis(5);
@@ -146,16 +151,53 @@ impl Default for TopicPlan {
     }
 }
 
-/// A polled subscriber's listener and the handle to wake when it was notified.
-type PolledWake = (Weak<Listener<Svc>>, Arc<dyn Wake>);
+/// One `ipc`-flavour iceoryx2 port, movable to another thread.
+///
+/// `ipc` ports keep their own state behind an `Rc` (no lock inside any operation, unlike
+/// `ipc_threadsafe`, whose mutex cost about a third of a small message's latency), so iceoryx2
+/// does not mark them `Send`. The node and service state they refer to are `Arc`s and
+/// thread-safe; the port's `Rc` is shared only with the samples it loans or receives. Fixed
+/// messages never let a sample outlive the call that took it (they are written in place and
+/// sent, or copied out and released); a lent blob sample is released only under its
+/// subscriber's lock (see `LentSample`). So when a `Solo` moves, every clone of its `Rc` that
+/// anyone touches moves with it or is touched under the same lock, and a `Solo` is never used
+/// from two threads at once (it is not `Sync`; where two threads need it, it sits behind a
+/// `Mutex`: publishers, which the housekeeping thread refreshes, and blob subscribers).
+struct Solo<T>(T);
+
+// SAFETY: see the type's docs.
+unsafe impl<T> Send for Solo<T> {}
+
+/// A publisher shared by its sender and the housekeeping thread.
+type SharedPublisher<P, H> = Arc<Mutex<Solo<Publisher<Svc, P, H>>>>;
+
+/// A publisher the housekeeping thread refreshes (late joiners get the last value).
+trait Refresh: Send + Sync {
+    fn refresh(&self);
+}
+
+impl<P, H> Refresh for Mutex<Solo<Publisher<Svc, P, H>>>
+where
+    P: Debug + IceoryxSend + ?Sized + 'static,
+    H: Debug + ZeroCopySend + 'static,
+{
+    fn refresh(&self) {
+        let _ = lock(self).0.update_connections();
+    }
+}
+
+/// A polled subscriber's liveness token, listener, and the handle to wake when it was notified.
+type PolledWake = (Weak<()>, Solo<Listener<Svc>>, Arc<dyn Wake>);
 
 struct Inner {
-    node: Node<Svc>,
+    /// Opens the services; `Node` is `Send` but not `Sync`, hence the lock (taken only while
+    /// opening ports).
+    node: Mutex<Node<Svc>>,
     plans: HashMap<TopicKey, TopicPlan>,
     default_plan: TopicPlan,
     wake_mode: WakeMode,
     tap: Option<Arc<dyn Tap>>,
-    publishers: Mutex<Vec<Weak<dyn UpdateConnections + Send + Sync>>>,
+    publishers: Mutex<Vec<Weak<dyn Refresh>>>,
     polled: Mutex<Vec<PolledWake>>,
     sent: AtomicU64,
     stop: AtomicBool,
@@ -213,7 +255,7 @@ impl Iceoryx2Builder {
             .map_err(|e| backend(&format!("{e:?}")))?;
         node.try_cleanup_dead_nodes();
         let inner = Arc::new(Inner {
-            node,
+            node: Mutex::new(node),
             plans: self.plans,
             default_plan: self.default_plan,
             wake_mode: self.wake_mode,
@@ -247,7 +289,7 @@ fn housekeeping(inner: Weak<Inner>) {
         let mut list = lock(&inner.publishers);
         list.retain(|p| match p.upgrade() {
             Some(p) => {
-                let _ = p.update_connections();
+                p.refresh();
                 true
             }
             None => false,
@@ -298,16 +340,16 @@ impl Iceoryx2 {
     /// in the order the subscribers were opened. Only for [`WakeMode::Polled`].
     pub fn poll_wakes(&self) {
         let mut list = lock(&self.inner.polled);
-        list.retain(|(listener, wake)| match listener.upgrade() {
-            Some(l) => {
-                let mut notified = false;
-                let _ = l.try_wait(|_| notified = true);
-                if notified {
-                    wake.wake();
-                }
-                true
+        list.retain(|(alive, listener, wake)| {
+            if alive.strong_count() == 0 {
+                return false;
             }
-            None => false,
+            let mut notified = false;
+            let _ = listener.0.try_wait(|_| notified = true);
+            if notified {
+                wake.wake();
+            }
+            true
         });
     }
 
@@ -332,6 +374,7 @@ impl Iceoryx2 {
     /// the builder's `open_or_create` (separate for sized payloads and slices).
     fn pubsub<P, H>(
         &self,
+        node: &Node<Svc>,
         key: &TopicKey,
         requested: &'static str,
         blob: bool,
@@ -345,9 +388,7 @@ impl Iceoryx2 {
         let name = Self::service_name(key)?;
         let attempt = || {
             open(
-                self.inner
-                    .node
-                    .service_builder(&name)
+                node.service_builder(&name)
                     .publish_subscribe::<P>()
                     .user_header::<H>()
                     .enable_safe_overflow(true)
@@ -361,7 +402,7 @@ impl Iceoryx2 {
         };
         let result = attempt().or_else(|_| {
             // A dead process may still hold the service: clean up and try once more.
-            self.inner.node.try_cleanup_dead_nodes();
+            node.try_cleanup_dead_nodes();
             attempt()
         });
         result.map_err(|e| match e {
@@ -383,10 +424,9 @@ impl Iceoryx2 {
     fn event(&self, key: &TopicKey) -> Result<EventFactory, TransportError> {
         let name = Self::service_name(key)?;
         let plan = self.plan(key);
+        let node = lock(&self.inner.node);
         let attempt = || {
-            self.inner
-                .node
-                .service_builder(&name)
+            node.service_builder(&name)
                 .event()
                 .max_listeners(plan.subscribers.max(1) + 2)
                 .max_notifiers(4)
@@ -395,7 +435,7 @@ impl Iceoryx2 {
         };
         attempt()
             .or_else(|_| {
-                self.inner.node.try_cleanup_dead_nodes();
+                node.try_cleanup_dead_nodes();
                 attempt()
             })
             .map_err(|e| backend(key, "opening the wake-up service", e))
@@ -407,25 +447,30 @@ impl Iceoryx2 {
         wake: Option<Arc<dyn Wake>>,
     ) -> Result<Option<WakeGuard>, TransportError> {
         let Some(wake) = wake else { return Ok(None) };
-        let listener = Arc::new(
+        let listener = Solo(
             self.event(key)?
                 .listener_builder()
                 .create()
                 .map_err(|e| backend(key, "creating the listener", e))?,
         );
+        let alive = Arc::new(());
         let stop = Arc::new(AtomicBool::new(false));
         match self.inner.wake_mode {
             WakeMode::Polled => {
-                lock(&self.inner.polled).push((Arc::downgrade(&listener), wake));
+                lock(&self.inner.polled).push((Arc::downgrade(&alive), listener, wake));
             }
             WakeMode::Threads => {
-                let (l, s) = (Arc::clone(&listener), Arc::clone(&stop));
+                let s = Arc::clone(&stop);
                 std::thread::Builder::new()
                     .name(format!("wake {}", key.port))
                     .spawn(move || {
+                        let listener = listener;
                         while !s.load(Ordering::Relaxed) {
                             let mut notified = false;
-                            match l.timed_wait(|_| notified = true, Duration::from_millis(100)) {
+                            let waited = listener
+                                .0
+                                .timed_wait(|_| notified = true, Duration::from_millis(100));
+                            match waited {
                                 Ok(_) if notified => wake.wake(),
                                 Ok(_) => {}
                                 Err(_) => std::thread::sleep(Duration::from_millis(10)),
@@ -436,7 +481,7 @@ impl Iceoryx2 {
             }
         }
         Ok(Some(WakeGuard {
-            _listener: listener,
+            _alive: alive,
             stop,
         }))
     }
@@ -444,13 +489,13 @@ impl Iceoryx2 {
     /// Creates a publisher; if the topic still has one, it may be a dead process's: clean up
     /// and try once more before calling it a duplicate.
     fn retry_publisher<T>(
-        &self,
+        node: &Node<Svc>,
         key: &TopicKey,
         create: impl Fn() -> Result<T, PublisherCreateError>,
     ) -> Result<T, TransportError> {
         let result = create().or_else(|e| match e {
             PublisherCreateError::ExceedsMaxSupportedPublishers => {
-                self.inner.node.try_cleanup_dead_nodes();
+                node.try_cleanup_dead_nodes();
                 create()
             }
             e => Err(e),
@@ -463,11 +508,13 @@ impl Iceoryx2 {
         })
     }
 
-    fn notifier(&self, key: &TopicKey) -> Result<Notifier<Svc>, TransportError> {
-        self.event(key)?
+    fn notifier(&self, key: &TopicKey) -> Result<Solo<Notifier<Svc>>, TransportError> {
+        let notifier = self
+            .event(key)?
             .notifier_builder()
             .create()
-            .map_err(|e| backend(key, "creating the notifier", e))
+            .map_err(|e| backend(key, "creating the notifier", e))?;
+        Ok(Solo(notifier))
     }
 }
 
@@ -479,9 +526,9 @@ impl Drop for Inner {
 
 type EventFactory = iceoryx2::service::port_factory::event::PortFactory<Svc>;
 
-/// Stops a subscriber's wake-up thread when the subscriber goes.
+/// Stops a subscriber's wake-up thread (or ends its polling) when the subscriber goes.
 struct WakeGuard {
-    _listener: Arc<Listener<Svc>>,
+    _alive: Arc<()>,
     stop: Arc<AtomicBool>,
 }
 
@@ -579,8 +626,8 @@ impl Stamp {
 
 struct MessageSender<M: Message> {
     key: TopicKey,
-    publisher: Arc<Publisher<Svc, M, Envelope>>,
-    notifier: Notifier<Svc>,
+    publisher: SharedPublisher<M, Envelope>,
+    notifier: Solo<Notifier<Svc>>,
     stamp: Stamp,
     tap: Option<Arc<dyn Tap>>,
     inner: Arc<Inner>,
@@ -591,23 +638,33 @@ impl<M: Message> Sender<M> for MessageSender<M> {
         if let Some(tap) = &self.tap {
             tap.published(&self.key, M::TYPE_NAME, msg.as_bytes());
         }
-        let mut sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| backend(&self.key, "loaning a sample", e))?;
-        *sample.user_header_mut() = self.stamp.next();
-        sample
-            .write_payload(*msg)
-            .send()
-            .map_err(|e| backend(&self.key, "sending", e))?;
+        {
+            let publisher = lock(&self.publisher);
+            let mut sample = publisher
+                .0
+                .loan_uninit()
+                .map_err(|e| backend(&self.key, "loaning a sample", e))?;
+            *sample.user_header_mut() = self.stamp.next();
+            // One copy, straight into shared memory (`write_payload` takes the value, which
+            // for a large message can mean a second copy through the stack).
+            // SAFETY: the loaned payload is a valid, exclusive slot for one `M`, and `msg` is a
+            // whole `M` outside shared memory; after the copy the slot is initialised.
+            let sample = unsafe {
+                std::ptr::copy_nonoverlapping(msg, sample.payload_mut().as_mut_ptr(), 1);
+                sample.assume_init()
+            };
+            sample
+                .send()
+                .map_err(|e| backend(&self.key, "sending", e))?;
+        }
         self.inner.sent.fetch_add(1, Ordering::Relaxed);
-        let _ = self.notifier.notify();
+        let _ = self.notifier.0.notify();
         Ok(())
     }
 }
 
 struct MessageReceiver<M: Message> {
-    subscriber: Subscriber<Svc, M, Envelope>,
+    subscriber: Solo<Subscriber<Svc, M, Envelope>>,
     gaps: Gaps,
     _wake: Option<WakeGuard>,
     failed: bool,
@@ -616,7 +673,7 @@ struct MessageReceiver<M: Message> {
 impl<M: Message> Receiver<M> for MessageReceiver<M> {
     fn try_recv(&mut self) -> Option<M> {
         loop {
-            match self.subscriber.receive() {
+            match self.subscriber.0.receive() {
                 Ok(Some(sample)) => {
                     if self.gaps.accept(sample.user_header()) {
                         return Some(*sample.payload());
@@ -647,12 +704,15 @@ impl Transport for Iceoryx2 {
     }
 
     fn publisher<M: Message>(&self, key: &TopicKey) -> Result<Box<dyn Sender<M>>, TransportError> {
-        let service =
-            self.pubsub::<M, Envelope>(key, M::TYPE_NAME, false, |b| b.open_or_create())?;
-        let create = || service.publisher_builder().max_loaned_samples(2).create();
-        let publisher = Arc::new(self.retry_publisher(key, create)?);
-        lock(&self.inner.publishers)
-            .push(Arc::downgrade(&publisher) as Weak<dyn UpdateConnections + Send + Sync>);
+        let publisher = {
+            let node = lock(&self.inner.node);
+            let service = self
+                .pubsub::<M, Envelope>(&node, key, M::TYPE_NAME, false, |b| b.open_or_create())?;
+            let create = || service.publisher_builder().max_loaned_samples(2).create();
+            let publisher = Self::retry_publisher(&node, key, create)?;
+            Arc::new(Mutex::new(Solo(publisher)))
+        };
+        lock(&self.inner.publishers).push(Arc::downgrade(&publisher) as Weak<dyn Refresh>);
         Ok(Box::new(MessageSender {
             key: key.clone(),
             publisher,
@@ -670,13 +730,17 @@ impl Transport for Iceoryx2 {
         wake: Option<Arc<dyn Wake>>,
     ) -> Result<Box<dyn Receiver<M>>, TransportError> {
         let depth = depth(mode)?;
-        let service =
-            self.pubsub::<M, Envelope>(key, M::TYPE_NAME, false, |b| b.open_or_create())?;
-        let subscriber = service
-            .subscriber_builder()
-            .buffer_size(depth)
-            .create()
-            .map_err(|e| backend(key, "creating the subscriber", e))?;
+        let subscriber = {
+            let node = lock(&self.inner.node);
+            let service = self
+                .pubsub::<M, Envelope>(&node, key, M::TYPE_NAME, false, |b| b.open_or_create())?;
+            let subscriber = service
+                .subscriber_builder()
+                .buffer_size(depth)
+                .create()
+                .map_err(|e| backend(key, "creating the subscriber", e))?;
+            Solo(subscriber)
+        };
         Ok(Box::new(MessageReceiver {
             subscriber,
             gaps: Gaps::new(mode),
@@ -686,19 +750,24 @@ impl Transport for Iceoryx2 {
     }
 
     fn blob_publisher(&self, key: &TopicKey) -> Result<Box<dyn Sender<Blob>>, TransportError> {
-        let service =
-            self.pubsub::<[u8], BlobEnvelope>(key, BLOB_TYPE_NAME, true, |b| b.open_or_create())?;
-        let create = || {
-            service
-                .publisher_builder()
-                .initial_max_slice_len(4096)
-                .allocation_strategy(AllocationStrategy::PowerOfTwo)
-                .max_loaned_samples(2)
-                .create()
+        let publisher = {
+            let node = lock(&self.inner.node);
+            let service =
+                self.pubsub::<[u8], BlobEnvelope>(&node, key, BLOB_TYPE_NAME, true, |b| {
+                    b.open_or_create()
+                })?;
+            let create = || {
+                service
+                    .publisher_builder()
+                    .initial_max_slice_len(4096)
+                    .allocation_strategy(AllocationStrategy::PowerOfTwo)
+                    .max_loaned_samples(2)
+                    .create()
+            };
+            let publisher = Self::retry_publisher(&node, key, create)?;
+            Arc::new(Mutex::new(Solo(publisher)))
         };
-        let publisher = Arc::new(self.retry_publisher(key, create)?);
-        lock(&self.inner.publishers)
-            .push(Arc::downgrade(&publisher) as Weak<dyn UpdateConnections + Send + Sync>);
+        lock(&self.inner.publishers).push(Arc::downgrade(&publisher) as Weak<dyn Refresh>);
         Ok(Box::new(BlobSender {
             key: key.clone(),
             publisher,
@@ -716,15 +785,21 @@ impl Transport for Iceoryx2 {
         wake: Option<Arc<dyn Wake>>,
     ) -> Result<Box<dyn Receiver<Blob>>, TransportError> {
         let depth = depth(mode)?;
-        let service =
-            self.pubsub::<[u8], BlobEnvelope>(key, BLOB_TYPE_NAME, true, |b| b.open_or_create())?;
-        let subscriber = service
-            .subscriber_builder()
-            .buffer_size(depth)
-            .create()
-            .map_err(|e| backend(key, "creating the subscriber", e))?;
+        let subscriber = {
+            let node = lock(&self.inner.node);
+            let service =
+                self.pubsub::<[u8], BlobEnvelope>(&node, key, BLOB_TYPE_NAME, true, |b| {
+                    b.open_or_create()
+                })?;
+            let subscriber = service
+                .subscriber_builder()
+                .buffer_size(depth)
+                .create()
+                .map_err(|e| backend(key, "creating the subscriber", e))?;
+            Arc::new(Mutex::new(Solo(subscriber)))
+        };
         Ok(Box::new(BlobReceiver {
-            subscriber: Arc::new(subscriber),
+            subscriber,
             gaps: Gaps::new(mode),
             lent: Vec::new(),
             _wake: self.listen(key, wake)?,

@@ -1,12 +1,18 @@
 //! Blobs over iceoryx2: `[u8]` slice services, and large received blobs lent from shared
 //! memory instead of copied (see the parent module's docs).
 
+use std::mem::ManuallyDrop;
+
+use iceoryx2::sample::Sample;
+
 use super::*;
+
+type BlobSubscriber = Arc<Mutex<Solo<Subscriber<Svc, [u8], BlobEnvelope>>>>;
 
 pub(super) struct BlobSender {
     pub(super) key: TopicKey,
-    pub(super) publisher: Arc<Publisher<Svc, [u8], BlobEnvelope>>,
-    pub(super) notifier: Notifier<Svc>,
+    pub(super) publisher: SharedPublisher<[u8], BlobEnvelope>,
+    pub(super) notifier: Solo<Notifier<Svc>>,
     pub(super) stamp: Stamp,
     pub(super) tap: Option<Arc<dyn Tap>>,
     pub(super) inner: Arc<Inner>,
@@ -29,28 +35,31 @@ impl Sender<Blob> for BlobSender {
             bytes.extend_from_slice(&blob.data);
             tap.published(&self.key, BLOB_TYPE_NAME, &bytes);
         }
-        let mut sample = self
-            .publisher
-            .loan_slice_uninit(blob.data.len())
-            .map_err(|e| backend(&self.key, "loaning a blob", e))?;
-        let header = sample.user_header_mut();
-        header.envelope = self.stamp.next();
-        header.header = blob.header;
-        header.format_len = format.len() as u64;
-        header.format = [0; MAX_FORMAT_LEN];
-        header.format[..format.len()].copy_from_slice(format);
-        sample
-            .write_from_slice(&blob.data)
-            .send()
-            .map_err(|e| backend(&self.key, "sending a blob", e))?;
+        {
+            let publisher = lock(&self.publisher);
+            let mut sample = publisher
+                .0
+                .loan_slice_uninit(blob.data.len())
+                .map_err(|e| backend(&self.key, "loaning a blob", e))?;
+            let header = sample.user_header_mut();
+            header.envelope = self.stamp.next();
+            header.header = blob.header;
+            header.format_len = format.len() as u64;
+            header.format = [0; MAX_FORMAT_LEN];
+            header.format[..format.len()].copy_from_slice(format);
+            sample
+                .write_from_slice(&blob.data)
+                .send()
+                .map_err(|e| backend(&self.key, "sending a blob", e))?;
+        }
         self.inner.sent.fetch_add(1, Ordering::Relaxed);
-        let _ = self.notifier.notify();
+        let _ = self.notifier.0.notify();
         Ok(())
     }
 }
 
 pub(super) struct BlobReceiver {
-    pub(super) subscriber: Arc<Subscriber<Svc, [u8], BlobEnvelope>>,
+    pub(super) subscriber: BlobSubscriber,
     pub(super) gaps: Gaps,
     pub(super) lent: Vec<Weak<LentSample>>,
     pub(super) _wake: Option<WakeGuard>,
@@ -58,15 +67,27 @@ pub(super) struct BlobReceiver {
 
 /// A received blob sample lent to actors: its bytes stay in the publisher's shared memory until
 /// the last [`Bytes`] clone of it is dropped, then the sample goes back.
+///
+/// A sample shares its subscriber's single-threaded `Rc` (see [`Solo`]), and the last clone
+/// may be dropped on any thread, so the sample is released only while holding the
+/// subscriber's lock, the same lock every `receive` takes.
 pub(super) struct LentSample {
-    sample: iceoryx2::sample::Sample<Svc, [u8], BlobEnvelope>,
-    _subscriber: Arc<Subscriber<Svc, [u8], BlobEnvelope>>,
+    sample: ManuallyDrop<Sample<Svc, [u8], BlobEnvelope>>,
+    subscriber: BlobSubscriber,
 }
 
-// SAFETY: with `ipc_threadsafe` the subscriber state a sample refers to is behind a mutex, and
-// its payload is shared memory mapped for as long as the sample (and the subscriber it keeps
-// alive) lives, so reading it or releasing it from another thread is sound. The sample is
-// never mutated.
+impl Drop for LentSample {
+    fn drop(&mut self) {
+        let _subscriber = lock(&self.subscriber);
+        // SAFETY: dropped once, here, under the subscriber's lock; never used afterwards.
+        unsafe { ManuallyDrop::drop(&mut self.sample) };
+    }
+}
+
+// SAFETY: the only thread-affine part of a sample is the subscriber's `Rc`, touched only when
+// the sample is released, which `Drop` does under the subscriber's lock. Its payload is
+// shared memory, mapped for as long as the sample (and the subscriber it keeps alive) lives,
+// and never mutated; reading it takes no `Rc`.
 unsafe impl Send for LentSample {}
 // SAFETY: see above; shared access only reads the payload.
 unsafe impl Sync for LentSample {}
@@ -79,15 +100,16 @@ impl AsRef<[u8]> for LentSample {
 
 impl BlobReceiver {
     /// Lends a sample if it is large and few are lent already; otherwise copies it, so that
-    /// actors holding many blobs never exhaust the subscriber's borrowing limit.
-    fn bytes(&mut self, sample: iceoryx2::sample::Sample<Svc, [u8], BlobEnvelope>) -> Bytes {
+    /// actors holding many blobs never exhaust the subscriber's borrowing limit. Called with
+    /// the subscriber's lock held (the copied sample is released here).
+    fn bytes(&mut self, sample: Sample<Svc, [u8], BlobEnvelope>) -> Bytes {
         self.lent.retain(|w| w.strong_count() > 0);
         if sample.payload().len() < LEND_MIN_BYTES || self.lent.len() >= MAX_LENT {
             return Bytes::from(sample.payload());
         }
         let lent = Arc::new(LentSample {
-            sample,
-            _subscriber: Arc::clone(&self.subscriber),
+            sample: ManuallyDrop::new(sample),
+            subscriber: Arc::clone(&self.subscriber),
         });
         self.lent.push(Arc::downgrade(&lent));
         Bytes::from_owner(lent)
@@ -96,8 +118,10 @@ impl BlobReceiver {
 
 impl Receiver<Blob> for BlobReceiver {
     fn try_recv(&mut self) -> Option<Blob> {
+        let subscriber = Arc::clone(&self.subscriber);
+        let subscriber = lock(&subscriber);
         loop {
-            let sample = self.subscriber.receive().ok()??;
+            let sample = subscriber.0.receive().ok()??;
             let h = *sample.user_header();
             if !self.gaps.accept(&h.envelope) {
                 continue;

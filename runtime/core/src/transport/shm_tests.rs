@@ -114,4 +114,49 @@ mod blob_tests {
             .expect("send after release");
         assert_eq!(rx.try_recv().map(|b| b.data[0]), Some(9));
     }
+
+    #[test]
+    fn lent_blobs_released_on_other_threads_while_receiving() {
+        // The subscriber's state is single-threaded (`ipc` flavour); lent samples are released
+        // under its lock. Drop thousands of them on other threads while this one receives.
+        let key = crate::transport::conformance::unique_key("blob-threads");
+        let t = Iceoryx2::builder("blob-threads")
+            .default_plan(TopicPlan {
+                depth: 8,
+                subscribers: 2,
+            })
+            .build()
+            .expect("transport");
+        let mut tx = t.blob_publisher(&key).expect("publisher");
+        let mut rx = t
+            .blob_subscriber(&key, InputMode::Queue(8), None)
+            .expect("subscriber");
+        let (give, take) = std::sync::mpsc::sync_channel::<Blob>(2);
+        let droppers = std::thread::spawn(move || {
+            let mut seen = 0u64;
+            for blob in take {
+                let k = blob.data[0];
+                assert!(blob.data.iter().all(|&x| x == k), "a lent blob changed");
+                let copy = blob.clone();
+                std::thread::spawn(move || drop(copy));
+                seen += 1;
+            }
+            seen
+        });
+        let mut got = 0u64;
+        for n in 0..3000u32 {
+            tx.send(&Blob::new(
+                "test/bytes",
+                vec![(n % 251) as u8; LEND_MIN_BYTES],
+            ))
+            .expect("send");
+            while let Some(blob) = rx.try_recv() {
+                got += 1;
+                give.send(blob).expect("dropper alive");
+            }
+        }
+        drop(give);
+        assert_eq!(droppers.join().expect("no dropper panicked"), got);
+        assert!(got > 2000, "only {got} of 3000 blobs arrived");
+    }
 }
