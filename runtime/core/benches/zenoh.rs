@@ -340,6 +340,9 @@ fn burst_raw<M: Message>(role: &str, count: u64) -> (u64, f64) {
 }
 
 fn throughput<M: Message>(label: &str, role: &str, count: u64) {
+    if !selected(&format!("throughput {label}")) {
+        return;
+    }
     let (og, ours) = burst_ours::<M>(&format!("sink-ours-{role}"), count);
     let (rg, raw) = burst_raw::<M>(&format!("sink-raw-{role}"), count);
     throughput_row(label, size_of::<M>(), count, (og, ours), (rg, raw));
@@ -457,6 +460,9 @@ fn ping_blob_raw(len: usize, rounds: u64) -> Vec<f64> {
 
 /// Alternates the two sides in three parts, so that drift on a shared machine hits both alike.
 fn fixed<M: Message>(label: &str, role: &str, rounds: u64) {
+    if !selected(label) {
+        return;
+    }
     let (mut ours, mut raw) = (Vec::new(), Vec::new());
     for _ in 0..3 {
         ours.extend(ping_ours::<M>(&format!("ours-{role}"), rounds / 3));
@@ -466,16 +472,19 @@ fn fixed<M: Message>(label: &str, role: &str, rounds: u64) {
 }
 
 fn blob(len: usize, rounds: u64) {
-    let (mut ours, mut raw) = (Vec::new(), Vec::new());
-    for _ in 0..3 {
-        ours.extend(ping_blob_ours(len, rounds / 3));
-        raw.extend(ping_blob_raw(len, rounds / 3));
-    }
     let name = if len >= 1 << 20 {
         format!("blob {} MiB", len >> 20)
     } else {
         format!("blob {} KiB", len >> 10)
     };
+    if !selected(&name) {
+        return;
+    }
+    let (mut ours, mut raw) = (Vec::new(), Vec::new());
+    for _ in 0..3 {
+        ours.extend(ping_blob_ours(len, rounds / 3));
+        raw.extend(ping_blob_raw(len, rounds / 3));
+    }
     latency_row(&name, ours, raw);
 }
 

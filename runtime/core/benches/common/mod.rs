@@ -155,3 +155,15 @@ pub fn throughput_row(label: &str, size: usize, count: u64, ours: (u64, f64), ra
         ours.1 / raw.1
     );
 }
+
+/// Whether the case called `label` runs: all do, unless the command line has `--only TEXT`,
+/// then only those whose label contains TEXT (for profiling one case).
+pub fn selected(label: &str) -> bool {
+    let args: Vec<String> = std::env::args().collect();
+    match args.iter().position(|a| a == "--only") {
+        Some(i) => args
+            .get(i + 1)
+            .is_some_and(|only| label.contains(only.as_str())),
+        None => true,
+    }
+}

@@ -18,7 +18,9 @@
 //!   in-process transport's semantics (lock-free latest slot, bounded queues that drop the
 //!   oldest and count, wake-ups). Samples are accepted in sequence order per publisher instance:
 //!   a duplicate or older one is discarded; gaps in a queue hub's sequence (lost on the network)
-//!   are counted as drops.
+//!   are counted as drops. A received blob is copied once out of zenoh's fragments into a
+//!   buffer recycled from a small pool (fresh megabytes would cost more in page faults than
+//!   the copy).
 //! - **Joining**: every publisher declares a queryable `<key>/@pub/<id>` that answers with
 //!   its type (the reply's encoding) and its last value, marked as a *replay*. A new hub
 //!   declares its subscriber, then queries every publisher of its key and waits for the
@@ -47,7 +49,7 @@ use zenoh::sample::{Sample, SampleKind};
 
 use super::inproc::InProcess;
 use super::{InputMode, Receiver, Sender, Tap, TopicKey, Transport, TransportError, Wake};
-use crate::message::{BLOB_TYPE_NAME, Blob, Message};
+use crate::message::{BLOB_TYPE_NAME, Blob, Bytes, Message};
 
 /// The zenoh key expression of a topic: `rt/<topology>/<actor>/<port>`.
 pub fn key_expr(key: &TopicKey) -> String {
@@ -507,7 +509,8 @@ fn blob_payload(blob: &Blob) -> ZBytes {
     writer.finish()
 }
 
-/// The blob in `payload`, copied once from zenoh's pieces (a large sample arrives in fragments).
+/// The blob in `payload`, copied once from zenoh's pieces (a large sample arrives in fragments)
+/// into a [`RecycledBuffer`].
 fn decode_blob(payload: &ZBytes) -> Option<Blob> {
     let mut format: Vec<u8> = Vec::new();
     let mut data: Option<Vec<u8>> = None;
@@ -517,7 +520,7 @@ fn decode_blob(payload: &ZBytes) -> Option<Blob> {
             None => match piece.iter().position(|&b| b == 0) {
                 Some(zero) => {
                     format.extend_from_slice(&piece[..zero]);
-                    let mut d = Vec::with_capacity(payload.len() - format.len() - 1);
+                    let mut d = RecycledBuffer::take(payload.len() - format.len() - 1);
                     d.extend_from_slice(&piece[zero + 1..]);
                     data = Some(d);
                 }
@@ -527,7 +530,70 @@ fn decode_blob(payload: &ZBytes) -> Option<Blob> {
         }
     }
     let format = std::str::from_utf8(&format).ok()?;
-    Some(Blob::new(format, data?))
+    let data = RecycledBuffer(data?);
+    Some(Blob::new(format, Bytes::from_owner(Arc::new(data))))
+}
+
+/// The data of a received blob, whose allocation goes back to a small process-wide pool when
+/// the last clone of the blob is dropped. A fresh megabyte-sized allocation is fresh memory
+/// from the kernel (hundreds of page faults and zeroed pages, more than the copy itself);
+/// reused buffers are already mapped. At most [`RECYCLED_BUFFERS`] buffers of at most
+/// [`RECYCLED_MAX_BYTES`] each are kept.
+struct RecycledBuffer(Vec<u8>);
+
+/// Buffers the pool keeps at most.
+pub const RECYCLED_BUFFERS: usize = 8;
+/// Smallest buffer the pool keeps (smaller ones are cheap to allocate).
+pub const RECYCLED_MIN_BYTES: usize = 64 << 10;
+/// Largest buffer the pool keeps (bigger blobs are freed as usual).
+pub const RECYCLED_MAX_BYTES: usize = 8 << 20;
+
+static RECYCLED: Mutex<Vec<Vec<u8>>> = Mutex::new(Vec::new());
+
+impl RecycledBuffer {
+    /// An empty buffer with room for `len` bytes: the smallest pooled one that fits, or a new
+    /// one.
+    fn take(len: usize) -> Vec<u8> {
+        if (RECYCLED_MIN_BYTES..=RECYCLED_MAX_BYTES).contains(&len) {
+            let mut pool = lock(&RECYCLED);
+            let fit = (0..pool.len())
+                .filter(|&i| pool[i].capacity() >= len)
+                .min_by_key(|&i| pool[i].capacity());
+            if let Some(i) = fit {
+                let mut buffer = pool.swap_remove(i);
+                buffer.clear();
+                return buffer;
+            }
+        }
+        Vec::with_capacity(len)
+    }
+}
+
+impl AsRef<[u8]> for RecycledBuffer {
+    fn as_ref(&self) -> &[u8] {
+        &self.0
+    }
+}
+
+impl Drop for RecycledBuffer {
+    fn drop(&mut self) {
+        let capacity = self.0.capacity();
+        if !(RECYCLED_MIN_BYTES..=RECYCLED_MAX_BYTES).contains(&capacity) {
+            return;
+        }
+        // Never wait here (the last clone may be dropped anywhere): if the pool is busy, free.
+        let Ok(mut pool) = RECYCLED.try_lock() else {
+            return;
+        };
+        if pool.len() < RECYCLED_BUFFERS {
+            pool.push(std::mem::take(&mut self.0));
+        } else if let Some(smallest) = (0..pool.len()).min_by_key(|&i| pool[i].capacity())
+            && pool[smallest].capacity() < capacity
+        {
+            // Keep the larger buffers: they are the expensive ones to map again.
+            pool[smallest] = std::mem::take(&mut self.0);
+        }
+    }
 }
 
 impl Sender<Blob> for BlobSender {

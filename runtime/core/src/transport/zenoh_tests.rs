@@ -165,3 +165,28 @@ fn a_restarted_publisher_is_followed() {
     }
     assert_eq!(rx.dropped(), 0);
 }
+
+#[test]
+fn a_received_blob_lands_in_a_recycled_buffer() {
+    // A size no other test uses, so that the pooled buffer is this test's own.
+    let len = (3 << 20) + 4099;
+    let payload = |fill: u8| {
+        let mut bytes = b"test/bytes\0".to_vec();
+        bytes.extend(std::iter::repeat_n(fill, len));
+        ZBytes::from(bytes)
+    };
+    let first = decode_blob(&payload(1)).expect("a blob");
+    assert_eq!(&*first.format, "test/bytes");
+    assert!(first.data.len() == len && first.data.iter().all(|&b| b == 1));
+    let address = first.data.as_ptr();
+    drop(first);
+    let second = decode_blob(&payload(2)).expect("a blob");
+    assert!(second.data.len() == len && second.data.iter().all(|&b| b == 2));
+    assert_eq!(second.data.as_ptr(), address, "the buffer was not reused");
+    // Blobs too large for the pool are still whole.
+    let big = RECYCLED_MAX_BYTES + 1;
+    let mut bytes = b"x\0".to_vec();
+    bytes.resize(2 + big, 7);
+    let blob = decode_blob(&ZBytes::from(bytes)).expect("a large blob");
+    assert!(blob.data.len() == big && blob.data.iter().all(|&b| b == 7));
+}
