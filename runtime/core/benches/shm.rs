@@ -289,6 +289,9 @@ fn burst_raw<M: Message>(role: &str, count: u64) -> (u64, f64) {
 }
 
 fn throughput<M: Message>(label: &str, role: &str, count: u64) {
+    if !selected(&format!("throughput {label}")) {
+        return;
+    }
     let (og, ours) = burst_ours::<M>(&format!("sink-ours-{role}"), count);
     let (rg, raw) = burst_raw::<M>(&format!("sink-raw-{role}"), count);
     throughput_row(label, size_of::<M>(), count, (og, ours), (rg, raw));
@@ -335,7 +338,12 @@ fn ping_ours<M: Message>(role: &str, rounds: u64, fan: usize) -> Vec<f64> {
         let t0 = Instant::now();
         tx.send(&m).expect("ping");
         for rx in &mut rxs {
-            spin(|| rx.try_recv().filter(|r| r.header().seq == n + 1));
+            // Looks at the message where it landed (moving a 64 KiB value through `filter`
+            // would time the bench's copies, not the transport's).
+            spin(|| {
+                let got = rx.try_recv();
+                (got.as_ref()?.header().seq == n + 1).then_some(())
+            });
         }
         if n >= warm {
             out.push(t0.elapsed().as_secs_f64() * 1e6 / 2.0);
@@ -478,12 +486,15 @@ fn reap(children: Vec<Child>) {
 
 /// Alternates the two sides in three parts, so that drift on a shared machine hits both alike.
 fn fixed<M: Message>(label: &str, role: &str, rounds: u64, fan: usize) {
+    let name = format!("{label} ({} B), {fan} sub", size_of::<M>());
+    if !selected(&name) {
+        return;
+    }
     let (mut ours, mut raw) = (Vec::new(), Vec::new());
     for _ in 0..3 {
         ours.extend(ping_ours::<M>(&format!("ours-{role}"), rounds / 3, fan));
         raw.extend(ping_raw::<M>(&format!("raw-{role}"), rounds / 3, fan));
     }
-    let name = format!("{label} ({} B), {fan} sub", size_of::<M>());
     latency_row(&name, ours, raw);
 }
 
@@ -507,6 +518,9 @@ fn main() {
     fixed::<P64K>("64 KiB", "64k", rounds / 2, 1);
     for len in [1 << 20, 4 << 20] {
         let n = if quick { 50 } else { 300 };
+        if !selected(&format!("blob {} MiB", len >> 20)) {
+            continue;
+        }
         let (mut ours, mut raw) = (Vec::new(), Vec::new());
         for _ in 0..3 {
             ours.extend(ping_blob_ours(len, n / 3));

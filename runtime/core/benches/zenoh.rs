@@ -374,7 +374,12 @@ fn ping_ours<M: Message>(role: &str, rounds: u64) -> Vec<f64> {
         m.header_mut().seq = n + 1;
         let t0 = Instant::now();
         tx.send(&m).expect("ping");
-        spin(|| rx.try_recv().filter(|r| r.header().seq == n + 1));
+        // Looks at the message where it landed (moving a 64 KiB value through `filter`
+        // would time the bench's copies, not the transport's).
+        spin(|| {
+            let got = rx.try_recv();
+            (got.as_ref()?.header().seq == n + 1).then_some(())
+        });
         if n >= warm {
             out.push(t0.elapsed().as_secs_f64() * 1e6 / 2.0);
         }
