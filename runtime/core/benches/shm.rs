@@ -6,9 +6,9 @@
 //! - **One-way latency**: ping-pong between this process and an echo process (which this
 //!   binary starts as itself), half the round trip, for payloads from 64 B to 4 MB (fixed
 //!   messages up to 64 KB, blobs above). Both sides poll; both echoes forward the payload they
-//!   received, written into a freshly loaned sample. The runtime's subscriber copies a fixed
-//!   message out of shared memory first (actors keep values across ticks), raw iceoryx2 reads
-//!   it in place.
+//!   received, written into a freshly loaned sample; both read received fixed messages where
+//!   they lie (`try_recv_with` on the runtime's side; an actor's input then copies the message
+//!   once into the value it holds).
 //! - **Throughput**: a burst of fixed messages, sent back to back, into a queue(1024) subscriber
 //!   in a sink process that counts them (rate between the first and the last it received, and
 //!   how many of the burst it got: the publisher never waits, so a slower reader loses some).
@@ -98,8 +98,13 @@ fn echo_ours<M: Message>(run: &str, id: &str, count: u64) {
         .publisher::<M>(&key(run, &format!("pong{id}")))
         .expect("pong");
     for _ in 0..count {
-        let m = spin(|| rx.try_recv());
-        tx.send(&m).expect("pong");
+        // Forwards the message from where it lies in shared memory, like the raw echo.
+        spin(|| {
+            let mut sent = None;
+            rx.try_recv_with(&mut |m| sent = Some(tx.send(m)));
+            sent
+        })
+        .expect("pong");
     }
 }
 
@@ -194,7 +199,14 @@ fn sink_ours<M: Message>(run: &str, count: u64) {
         .subscriber::<M>(&key(run, "ping"), InputMode::Queue(1024), None)
         .expect("sink subscriber");
     let mut tx = t.publisher::<P64>(&key(run, "pong0")).expect("reply");
-    let (got, ns) = count_burst(|| rx.try_recv().map(|m| m.header().seq), count);
+    let (got, ns) = count_burst(
+        || {
+            let mut seq = None;
+            rx.try_recv_with(&mut |m| seq = Some(m.header().seq));
+            seq
+        },
+        count,
+    );
     let mut reply = <P64 as bytemuck::Zeroable>::zeroed();
     reply.header.seq = 1;
     reply.data[0] = got;
@@ -338,11 +350,11 @@ fn ping_ours<M: Message>(role: &str, rounds: u64, fan: usize) -> Vec<f64> {
         let t0 = Instant::now();
         tx.send(&m).expect("ping");
         for rx in &mut rxs {
-            // Looks at the message where it landed (moving a 64 KiB value through `filter`
-            // would time the bench's copies, not the transport's).
+            // Reads the header where the message lies, like the raw side.
             spin(|| {
-                let got = rx.try_recv();
-                (got.as_ref()?.header().seq == n + 1).then_some(())
+                let mut seq = 0;
+                rx.try_recv_with(&mut |m| seq = m.header().seq);
+                (seq == n + 1).then_some(())
             });
         }
         if n >= warm {

@@ -441,20 +441,30 @@ pub struct Input<T> {
 impl<T: Clone> Input<T> {
     /// The next new message under the input's mode (queue: oldest first; latest: newest, once).
     pub fn recv(&mut self) -> Option<T> {
-        let rx = self.rx.as_mut()?;
-        let m = rx.try_recv();
-        if let Some(d) = &self.drops {
-            d.store(rx.dropped(), Ordering::Relaxed);
-        }
-        let m = m?;
-        self.held = Some(m.clone());
-        Some(m)
+        self.take_one().then(|| self.held.clone()).flatten()
     }
 
     /// The most recent value ever received (sample-and-hold), after taking in what is new.
     pub fn latest(&mut self) -> Option<&T> {
-        while self.recv().is_some() {}
+        while self.take_one() {}
         self.held.as_ref()
+    }
+
+    /// Takes the next new message into the held value (one copy, straight from where the
+    /// transport keeps it); whether there was one.
+    fn take_one(&mut self) -> bool {
+        let Some(rx) = self.rx.as_mut() else {
+            return false;
+        };
+        let held = &mut self.held;
+        let got = rx.try_recv_with(&mut |m| match held {
+            Some(h) => h.clone_from(m),
+            None => *held = Some(m.clone()),
+        });
+        if let Some(d) = &self.drops {
+            d.store(rx.dropped(), Ordering::Relaxed);
+        }
+        got
     }
 
     /// Whether the topology connected this input.
@@ -469,7 +479,7 @@ impl<T: Clone> Input<T> {
 
     /// Forgets the held value (for `reset`).
     pub fn clear(&mut self) {
-        while self.recv().is_some() {}
+        while self.take_one() {}
         self.held = None;
     }
 }

@@ -99,6 +99,44 @@ pub fn latest_returns_newest_once<T: Transport>(t: &T) {
     assert_eq!(rx.dropped(), 0, "overwriting a latest value is not a drop");
 }
 
+/// `try_recv_with` keeps the same contract as `try_recv`: queue order, each message once, a
+/// latest value once, and `false` when nothing new arrived.
+pub fn in_place_reads_keep_the_contract<T: Transport>(t: &T) {
+    let key = unique_key("in-place");
+    let mut tx = t.publisher::<Vector3>(&key).expect("publisher");
+    let mut queue = t
+        .subscriber::<Vector3>(&key, InputMode::Queue(16), None)
+        .expect("queue subscriber");
+    let mut latest = t
+        .subscriber::<Vector3>(&key, InputMode::Latest, None)
+        .expect("latest subscriber");
+    for n in 1..=5 {
+        tx.send(&vector(n)).expect("send");
+    }
+    let mut seen = Vec::new();
+    let deadline = Instant::now() + PATIENCE;
+    while seen.len() < 5 && Instant::now() < deadline {
+        if !queue.try_recv_with(&mut |m| seen.push((m.header.seq, m.xyz[0]))) {
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+    let expected: Vec<(u64, f64)> = (1..=5).map(|n| (n, n as f64)).collect();
+    assert_eq!(
+        seen, expected,
+        "queue read in place out of order or changed"
+    );
+    assert!(!queue.try_recv_with(&mut |_| panic!("nothing new was published")));
+    let mut newest = 0;
+    while newest < 5 && Instant::now() < deadline {
+        latest.try_recv_with(&mut |m| newest = m.header.seq);
+    }
+    assert_eq!(newest, 5, "the latest value never arrived in place");
+    assert!(
+        !latest.try_recv_with(&mut |_| panic!("a latest value is shown once")),
+        "a latest value must be shown only once"
+    );
+}
+
 /// A full queue discards the oldest messages and counts them; the newest survive.
 pub fn full_queue_drops_oldest<T: Transport>(t: &T) {
     let key = unique_key("full");
@@ -360,7 +398,7 @@ macro_rules! transport_conformance_tests {
             late_latest_joiner_sees_last_value, late_queue_joiner_sees_only_new,
             fan_out_reaches_every_subscriber, type_mismatch_is_refused, bad_requests_are_refused,
             publishing_alone_succeeds, subscribers_are_woken, blobs_arrive_whole,
-            concurrent_reads_are_whole_and_ordered);
+            concurrent_reads_are_whole_and_ordered, in_place_reads_keep_the_contract);
     };
     (@each $make:expr; $($check:ident),*) => {
         $(

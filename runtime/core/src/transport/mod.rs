@@ -121,6 +121,18 @@ pub trait Sender<M>: Send {
 pub trait Receiver<M>: Send {
     /// The next message under the input's mode (see the module docs), if any.
     fn try_recv(&mut self) -> Option<M>;
+    /// Like [`try_recv`](Self::try_recv), but shows the message to `f` where it lies instead of
+    /// returning a copy (iceoryx2: in shared memory, so a large message is copied only by
+    /// `f`, if at all). Returns whether there was one. Same semantics, drops included.
+    fn try_recv_with(&mut self, f: &mut dyn FnMut(&M)) -> bool {
+        match self.try_recv() {
+            Some(m) => {
+                f(&m);
+                true
+            }
+            None => false,
+        }
+    }
     /// Messages discarded so far because the queue was full.
     fn dropped(&self) -> u64;
 }

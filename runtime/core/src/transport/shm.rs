@@ -24,8 +24,9 @@
 //! - **Blobs** are `[u8]` slice services whose pool grows by powers of two, with the blob's
 //!   format and header in a [`BlobEnvelope`].
 //!
-//! Subscribers copy a fixed message out of shared memory when they receive it (a few hundred
-//! bytes; actors keep values across ticks), then release the sample at once. A large blob
+//! Subscribers read a fixed message where it lies in shared memory ([`Receiver::try_recv_with`];
+//! an input copies it once into the value it holds across ticks), then release the sample at
+//! once. A large blob
 //! (≥ [`LEND_MIN_BYTES`]) is not copied: its sample is lent to the actor as [`Bytes`] until the
 //! last clone is dropped, at most [`MAX_LENT`] per subscriber (beyond that, blobs are copied), so
 //! an actor that keeps blobs never starves the publisher.
@@ -672,19 +673,27 @@ struct MessageReceiver<M: Message> {
 
 impl<M: Message> Receiver<M> for MessageReceiver<M> {
     fn try_recv(&mut self) -> Option<M> {
+        let mut got = None;
+        self.try_recv_with(&mut |m| got = Some(*m));
+        got
+    }
+
+    fn try_recv_with(&mut self, f: &mut dyn FnMut(&M)) -> bool {
         loop {
             match self.subscriber.0.receive() {
                 Ok(Some(sample)) => {
                     if self.gaps.accept(sample.user_header()) {
-                        return Some(*sample.payload());
+                        // Shown in place; the sample goes back when this returns.
+                        f(sample.payload());
+                        return true;
                     }
                 }
-                Ok(None) => return None,
+                Ok(None) => return false,
                 Err(e) => {
                     if !std::mem::replace(&mut self.failed, true) {
                         tracing::warn!("iceoryx2 receive failed: {e:?}");
                     }
-                    return None;
+                    return false;
                 }
             }
         }

@@ -632,6 +632,10 @@ impl<T> Receiver<T> for HubReceiver<T> {
         self.inner.try_recv()
     }
 
+    fn try_recv_with(&mut self, f: &mut dyn FnMut(&T)) -> bool {
+        self.inner.try_recv_with(f)
+    }
+
     fn dropped(&self) -> u64 {
         let lost = self
             .gaps
