@@ -159,7 +159,7 @@ impl Default for TopicPlan {
 /// does not mark them `Send`. The node and service state they refer to are `Arc`s and
 /// thread-safe; the port's `Rc` is shared only with the samples it loans or receives. Fixed
 /// messages never let a sample outlive the call that took it (they are written in place and
-/// sent, or copied out and released); a lent blob sample is released only under its
+/// sent, or read in place and released); a lent blob sample is released only under its
 /// subscriber's lock (see `LentSample`). So when a `Solo` moves, every clone of its `Rc` that
 /// anyone touches moves with it or is touched under the same lock, and a `Solo` is never used
 /// from two threads at once (it is not `Sync`; where two threads need it, it sits behind a
