@@ -216,3 +216,55 @@ fn the_cloned_policy_reproduces_the_teachers_actions() {
         100.0 * relative
     );
 }
+
+#[test]
+fn a_saved_dataset_is_trained_on_without_collecting() {
+    use actors::h2arm::bc::{Step, save_trajectories};
+    // A teacher that moves the error toward zero; the quality of the clone does not matter here.
+    let trajectories: Vec<Vec<Step>> = (0..6)
+        .map(|k| {
+            let mut e = [0.05 + 0.01 * k as f64, -0.04, 0.1];
+            (0..8)
+                .map(|_| {
+                    let eta = e.map(|x| -x);
+                    let step = Step {
+                        error: e,
+                        eta,
+                        motors: [eta[0], -eta[0], eta[1], -eta[1], eta[2], -eta[2], 0.0],
+                    };
+                    e = e.map(|x| x * 0.6);
+                    step
+                })
+                .collect()
+        })
+        .collect();
+    let path = std::env::temp_dir().join(format!("h2arm-dataset-{}.json", std::process::id()));
+    save_trajectories(&path, &trajectories).expect("save");
+    let text = std::fs::read_to_string(system_tests::root().join("topology/h2arm_quick.yaml"))
+        .expect("quick topology")
+        .replace(
+            "collect: { noise_free: 20, noisy: 20, noise_scales: [0.035, 0.05], corners: [1, 2], max_attempts: 120 }",
+            "collect: { from_dataset: true }",
+        )
+        .replace(
+            "training: { epochs: 40 }",
+            &format!("training: {{ epochs: 2 }}\n      load_dataset: {}", path.display()),
+        )
+        .replace("episodes: 8", "episodes: 1");
+    assert!(text.contains("from_dataset") && text.contains("load_dataset"));
+    let t = system_tests::load_str(&text).expect("topology");
+    let probe = Probe::new();
+    let options = RunOptions {
+        taps: vec![probe.clone()],
+        ..RunOptions::for_duration(Duration::from_secs(2000))
+    };
+    let report = sim::run(&t, &actors::registry(), &options).expect("run");
+    std::fs::remove_file(&path).ok();
+    assert_eq!(report.stop, StopReason::Requested, "the study ends itself");
+    let done = outcomes(&probe);
+    assert!(
+        done.iter().all(|(s, _)| s.phase == Phase::Evaluate as u64),
+        "nothing is collected"
+    );
+    assert_eq!(done.len(), 4, "one episode per test set");
+}

@@ -51,7 +51,11 @@ actors:
       models: *models
       training: { epochs: 60 }
       epochs: { mdl: 25, mdl_l2: 25, mdl_l5: 25 }
+      # A smaller Adam step for the 5×500 networks: it fits them better and MDL generalises
+      # to Ref3/Ref4 better (docs/h2arm.md, "MDL from Ref3/Ref4").
+      learning_rates: { mdl: 0.0005, mdl_l2: 0.0005, mdl_l5: 0.0005 }
       out_dir: target/h2arm-models
+      save_dataset: target/h2arm-models/dataset.json   # for h2arm_mdl_from_dataset.yaml
   study:
     kind: h2arm.study
     on: observation

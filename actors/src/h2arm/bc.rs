@@ -6,7 +6,10 @@
 //! axes have different spreads: without it the network leans on the widest one). The loss is the
 //! mean squared error in normalised output units (targets centred and scaled per dimension), minimised by
 //! Adam (AdamW with zero weight decay) over shuffled batches; a held-out fraction of the samples
-//! picks the best epoch.
+//! picks the best epoch. Options, all off by default (the paper's setup): weight decay, input
+//! noise, gradient clipping, and mirrored copies of the trajectories (`mirror_x`). The
+//! trajectories can be saved to and loaded from a JSON file ([`save_trajectories`],
+//! [`load_trajectories`]) to retrain without collecting again.
 
 use candle_core::{Device, Tensor};
 use candle_nn::Optimizer;
@@ -16,7 +19,7 @@ use super::gru::{CandleGru, ModelSpec, Normalisation, OutputKind, Weights};
 use super::kinematics::MOTORS;
 
 /// One step of a teacher trajectory.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Step {
     /// Observed error `r − r*`, m.
     pub error: [f64; 3],
@@ -24,6 +27,20 @@ pub struct Step {
     pub eta: [f64; 3],
     /// Teacher's motor speeds u*, rad/s.
     pub motors: [f64; MOTORS],
+}
+
+impl Step {
+    /// The step mirrored about the arm's vertical plane (image x → −x): the same arm, the same
+    /// teacher, the blob on the other side. The base yaw turns the other way (its two motors
+    /// negated); the pitch joints and the extension are unchanged.
+    pub fn mirrored_x(&self) -> Self {
+        let mut m = *self;
+        m.error[0] = -m.error[0];
+        m.eta[0] = -m.eta[0];
+        m.motors[0] = -m.motors[0];
+        m.motors[1] = -m.motors[1];
+        m
+    }
 }
 
 /// Training settings.
@@ -45,6 +62,20 @@ pub struct TrainConfig {
     /// Decoupled weight decay (0: plain Adam, as in the paper).
     #[serde(default)]
     pub weight_decay: f64,
+    /// Standard deviation of Gaussian noise added to every error of a training regressor,
+    /// drawn afresh for each batch, m (0: none). Measurement-like noise: it smooths the fitted
+    /// map around the teacher's states.
+    #[serde(default)]
+    pub input_noise: f64,
+    /// Largest global norm of a batch's gradient; larger ones are scaled down to it (0: no
+    /// clipping).
+    #[serde(default)]
+    pub gradient_clip: f64,
+    /// Also train on every trajectory mirrored about the arm's vertical plane
+    /// ([`Step::mirrored_x`]): uses the arm's left–right symmetry, and puts mirrored Ref1/Ref2
+    /// states into the Ref3/Ref4 corners — not the paper's setup, which tests extrapolation there.
+    #[serde(default)]
+    pub mirror_x: bool,
 }
 
 mod d {
@@ -70,8 +101,54 @@ impl Default for TrainConfig {
             batch_size: d::batch(),
             validation_fraction: d::validation(),
             weight_decay: 0.0,
+            input_noise: 0.0,
+            gradient_clip: 0.0,
+            mirror_x: false,
         }
     }
+}
+
+/// A file of teacher trajectories (JSON), so that training and evaluation can be rerun without
+/// collecting again (the trainer's `save_dataset` / `load_dataset`).
+#[derive(serde::Serialize, serde::Deserialize)]
+struct DatasetFile {
+    /// Format marker.
+    format: String,
+    trajectories: Vec<Vec<Step>>,
+}
+
+const DATASET_FORMAT: &str = "h2arm-teacher-trajectories-v1";
+
+/// Writes `trajectories` to `path` (JSON; floats round-trip exactly).
+pub fn save_trajectories(
+    path: &std::path::Path,
+    trajectories: &[Vec<Step>],
+) -> std::io::Result<()> {
+    let file = DatasetFile {
+        format: DATASET_FORMAT.into(),
+        trajectories: trajectories.to_vec(),
+    };
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)?;
+    }
+    std::fs::write(
+        path,
+        serde_json::to_vec(&file).map_err(std::io::Error::other)?,
+    )
+}
+
+/// Reads trajectories written by [`save_trajectories`].
+pub fn load_trajectories(path: &std::path::Path) -> std::io::Result<Vec<Vec<Step>>> {
+    let file: DatasetFile =
+        serde_json::from_slice(&std::fs::read(path)?).map_err(std::io::Error::other)?;
+    if file.format != DATASET_FORMAT {
+        return Err(std::io::Error::other(format!(
+            "{}: format `{}`, expected `{DATASET_FORMAT}`",
+            path.display(),
+            file.format
+        )));
+    }
+    Ok(file.trajectories)
 }
 
 /// Regressors and targets for `spec` from `trajectories`.
@@ -117,6 +194,52 @@ fn tensor(xs: &[&Vec<[f64; 3]>], l: usize) -> candle_core::Result<Tensor> {
     Tensor::from_vec(flat, (xs.len(), l, 3), &Device::Cpu)
 }
 
+/// `xs`, each value plus N(0, sigma²).
+fn with_noise(xs: &[&Vec<[f64; 3]>], sigma: f64, rng: &mut impl rand::Rng) -> Vec<Vec<[f64; 3]>> {
+    xs.iter()
+        .map(|x| {
+            x.iter()
+                .map(|e| e.map(|v| v + sigma * gaussian(rng)))
+                .collect()
+        })
+        .collect()
+}
+
+/// A standard normal draw (Box–Muller).
+fn gaussian(rng: &mut impl rand::Rng) -> f64 {
+    let u: f64 = 1.0 - rng.random::<f64>();
+    let v: f64 = rng.random();
+    (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+}
+
+/// One optimiser step on `loss`, its gradient scaled down to global norm `clip` if larger
+/// (`clip` 0: as it is).
+fn step(
+    opt: &mut candle_nn::AdamW,
+    vars: &[candle_core::Var],
+    loss: &Tensor,
+    clip: f64,
+) -> candle_core::Result<()> {
+    let mut grads = loss.backward()?;
+    if clip > 0.0 {
+        let mut sq = 0.0;
+        for v in vars {
+            if let Some(g) = grads.get(v.as_tensor()) {
+                sq += f64::from(g.sqr()?.sum_all()?.to_scalar::<f32>()?);
+            }
+        }
+        let norm = sq.sqrt();
+        if norm > clip {
+            for v in vars {
+                if let Some(g) = grads.remove(v.as_tensor()) {
+                    grads.insert(v.as_tensor(), (g * (clip / norm))?);
+                }
+            }
+        }
+    }
+    opt.step(&grads)
+}
+
 fn targets(ys: &[&Vec<f64>], offset: &[f32], scale: &[f32]) -> candle_core::Result<Tensor> {
     let o = offset.len();
     let flat: Vec<f32> = ys
@@ -139,6 +262,16 @@ pub fn train(
     rng: &mut impl rand::Rng,
     mut progress: impl FnMut(usize, f64, f64),
 ) -> candle_core::Result<(CandleGru, TrainReport)> {
+    let mirrored: Vec<Vec<Step>>;
+    let trajectories = if cfg.mirror_x {
+        mirrored = trajectories
+            .iter()
+            .flat_map(|t| [t.clone(), t.iter().map(Step::mirrored_x).collect()])
+            .collect();
+        &mirrored[..]
+    } else {
+        trajectories
+    };
     let (xs, ys) = dataset(trajectories, spec);
     if xs.len() < 2 {
         return Err(candle_core::Error::Msg(format!(
@@ -201,7 +334,8 @@ pub fn train(
         weight_decay: cfg.weight_decay,
         ..Default::default()
     };
-    let mut opt = candle_nn::AdamW::new(net.vars(), params)?;
+    let vars = net.vars();
+    let mut opt = candle_nn::AdamW::new(vars.clone(), params)?;
     let mut train_idx = train_idx.to_vec();
     let (mut first, mut last) = (f64::NAN, f64::NAN);
     let mut best = (f64::INFINITY, 0, None::<Weights>);
@@ -211,17 +345,20 @@ pub fn train(
         }
         let (mut sum, mut batches) = (0.0, 0);
         for batch in train_idx.chunks(cfg.batch_size.max(1)) {
-            let x = tensor(
-                &batch.iter().map(|&i| &xs[i]).collect::<Vec<_>>(),
-                spec.regressor,
-            )?;
+            let batch_x: Vec<_> = batch.iter().map(|&i| &xs[i]).collect();
+            let x = if cfg.input_noise > 0.0 {
+                let noisy = with_noise(&batch_x, cfg.input_noise, rng);
+                tensor(&noisy.iter().collect::<Vec<_>>(), spec.regressor)?
+            } else {
+                tensor(&batch_x, spec.regressor)?
+            };
             let y = targets(
                 &batch.iter().map(|&i| &ys[i]).collect::<Vec<_>>(),
                 &offset,
                 &scale,
             )?;
             let loss = (net.forward_normalised(&x)? - y)?.sqr()?.mean_all()?;
-            opt.backward_step(&loss)?;
+            step(&mut opt, &vars, &loss, cfg.gradient_clip)?;
             sum += f64::from(loss.to_scalar::<f32>()?);
             batches += 1;
         }
@@ -323,5 +460,88 @@ mod tests {
             rms < 0.01 && worst < 0.06,
             "action error rms {rms}, worst {worst} m/s"
         );
+    }
+
+    #[test]
+    fn regularised_cloning_still_fits_the_teacher() {
+        let data = teacher_trajectories();
+        let spec = ModelSpec {
+            name: "mdl".into(),
+            layers: 2,
+            hidden: 16,
+            regressor: 3,
+            output: OutputKind::Motor,
+        };
+        let cfg = TrainConfig {
+            epochs: 40,
+            input_noise: 0.003,
+            gradient_clip: 1.0,
+            weight_decay: 0.01,
+            ..Default::default()
+        };
+        let run = |seed| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let (net, report) = train(&spec, &data, &cfg, &mut rng, |_, _, _| {}).expect("train");
+            (net.weights(1).expect("weights"), report)
+        };
+        let (w, report) = run(3);
+        assert!(
+            report.loss.1 < report.loss.0 * 0.3,
+            "loss {:?}",
+            report.loss
+        );
+        // Noise and clipping are seeded: the same seed, the same weights.
+        assert_eq!(run(3).0, w);
+    }
+
+    #[test]
+    fn trajectories_round_trip_through_a_file() {
+        let data = teacher_trajectories();
+        let path = std::env::temp_dir().join(format!("bc-dataset-{}.json", std::process::id()));
+        save_trajectories(&path, &data).expect("save");
+        let back = load_trajectories(&path).expect("load");
+        std::fs::remove_file(&path).ok();
+        assert_eq!(back, data, "floats round-trip exactly");
+        let other = std::env::temp_dir().join(format!("bc-other-{}.json", std::process::id()));
+        std::fs::write(&other, br#"{"format":"something-else","trajectories":[]}"#).expect("write");
+        assert!(load_trajectories(&other).is_err());
+        std::fs::remove_file(&other).ok();
+    }
+
+    #[test]
+    fn mirroring_turns_the_yaw_the_other_way_and_nothing_else() {
+        use super::super::kinematics::joint_rates_for_motors;
+        let step = Step {
+            error: [0.1, -0.05, 0.12],
+            eta: [-0.05, 0.02, -0.04],
+            motors: [-0.33, 0.33, 0.06, -0.06, 0.09, -0.09, 3.05],
+        };
+        let m = step.mirrored_x();
+        assert_eq!(m.mirrored_x(), step);
+        assert_eq!(m.error, [-0.1, -0.05, 0.12]);
+        assert_eq!(m.eta, [0.05, 0.02, -0.04]);
+        let (q, qm) = (
+            joint_rates_for_motors(&step.motors),
+            joint_rates_for_motors(&m.motors),
+        );
+        assert_eq!(qm, [-q[0], q[1], q[2], q[3]]);
+        // Training on mirrored copies doubles the samples.
+        let data = teacher_trajectories();
+        let spec = ModelSpec {
+            name: "cdl".into(),
+            layers: 1,
+            hidden: 4,
+            regressor: 2,
+            output: OutputKind::Cartesian,
+        };
+        let cfg = TrainConfig {
+            epochs: 1,
+            mirror_x: true,
+            ..Default::default()
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let (_, report) = train(&spec, &data, &cfg, &mut rng, |_, _, _| {}).expect("train");
+        let samples: usize = data.iter().map(Vec::len).sum();
+        assert_eq!(report.samples.0 + report.samples.1, 2 * samples);
     }
 }

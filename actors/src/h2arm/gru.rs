@@ -649,10 +649,20 @@ mod tests {
     fn weights_round_trip_through_safetensors_and_bad_files_are_refused() {
         let spec = spec(OutputKind::Cartesian);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
-        let net = CandleGru::new(&spec, &mut rng, &Normalisation::identity(3)).expect("net");
+        // The normalisation (fitted on the training set) travels with the weights.
+        let norm = Normalisation {
+            input_offset: [0.003, 0.014, 0.064],
+            input_scale: [17.7, 22.7, 22.6],
+            output_scale: vec![0.032, 0.025, 0.022],
+            output_offset: vec![-0.001, -0.009, -0.038],
+        };
+        let net = CandleGru::new(&spec, &mut rng, &norm).expect("net");
         let w = net.weights(7).expect("weights");
         let bytes = w.to_safetensors(&spec).expect("serialise");
-        assert_eq!(Weights::from_safetensors(&bytes, &spec).expect("read"), w);
+        let read = Weights::from_safetensors(&bytes, &spec).expect("read");
+        assert_eq!(read, w);
+        assert_eq!(read.tensors["norm.input_scale"], norm.input_scale.to_vec());
+        assert_eq!(read.tensors["norm.output_offset"], norm.output_offset);
         // The same weights always give the same bytes (metadata order is canonical).
         for _ in 0..8 {
             assert_eq!(w.to_safetensors(&spec).expect("serialise"), bytes);

@@ -32,16 +32,24 @@ use super::task::{STEP_S, error_of, norm};
 #[serde(deny_unknown_fields)]
 pub struct CollectPlan {
     /// Successful teacher trajectories wanted without injected noise.
+    #[serde(default)]
     pub noise_free: usize,
     /// Successful teacher trajectories wanted with injected noise.
+    #[serde(default)]
     pub noisy: usize,
     /// Noise scales used in turn for the noisy ones.
+    #[serde(default)]
     pub noise_scales: Vec<f64>,
     /// Start corners used in turn.
     #[serde(default = "default_corners")]
     pub corners: Vec<u64>,
     /// Give up collecting after this many episodes.
+    #[serde(default)]
     pub max_attempts: usize,
+    /// Collect nothing and train straight away on the trajectories the trainer loaded
+    /// (its `load_dataset`): reruns training and evaluation without the teacher.
+    #[serde(default)]
+    pub from_dataset: bool,
 }
 
 fn default_corners() -> Vec<u64> {
@@ -230,12 +238,15 @@ impl Study {
     fn next_collect(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
         let c = self.p.collect.clone();
         let (free, noisy) = self.collected;
-        if (free >= c.noise_free && noisy >= c.noisy) || self.attempts >= c.max_attempts {
+        if c.from_dataset
+            || (free >= c.noise_free && noisy >= c.noisy)
+            || self.attempts >= c.max_attempts
+        {
             tracing::info!(
                 "collection done: {free} noise-free and {noisy} noisy trajectories in {} episodes",
                 self.attempts
             );
-            if self.p.models.is_empty() || free + noisy == 0 {
+            if self.p.models.is_empty() || (free + noisy == 0 && !c.from_dataset) {
                 tracing::info!("nothing to train; evaluating");
                 return self.next_evaluate(ctx, 0, 0);
             }

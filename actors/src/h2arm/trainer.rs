@@ -10,6 +10,10 @@
 //! blob to the policy. In deterministic mode its duration is modelled as
 //! `Σ over models of samples × epochs × cost_per_sample_us`; the weights are deterministic too (seeded
 //! initialisation and shuffling).
+//!
+//! **Datasets.** With `save_dataset` the kept trajectories are written to a file before training;
+//! with `load_dataset` the trainer starts with a file's trajectories, and a study with
+//! `collect.from_dataset` trains on them straight away (`topology/h2arm_mdl_from_dataset.yaml`).
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -42,6 +46,9 @@ pub struct TrainerParams {
     /// and cost more per epoch).
     #[serde(default)]
     pub epochs: BTreeMap<String, usize>,
+    /// Adam step sizes for particular models instead of `training.learning_rate`.
+    #[serde(default)]
+    pub learning_rates: BTreeMap<String, f64>,
     /// Where to save the weights (`<out_dir>/<model>.safetensors`); none: not saved.
     #[serde(default)]
     pub out_dir: Option<PathBuf>,
@@ -51,6 +58,13 @@ pub struct TrainerParams {
     /// Sign the offers with this Ed25519 key (`runtime keygen`), for policies that trust it.
     #[serde(default)]
     pub signing_key: Option<PathBuf>,
+    /// Write the kept trajectories to this file (JSON) before training.
+    #[serde(default)]
+    pub save_dataset: Option<PathBuf>,
+    /// Start with the trajectories of this file (written by `save_dataset`); with the study's
+    /// `collect.from_dataset` it trains on them without collecting.
+    #[serde(default)]
+    pub load_dataset: Option<PathBuf>,
 }
 
 fn default_cost() -> f64 {
@@ -69,6 +83,8 @@ impl Params for TrainerParams {
         }
         ParamError::positive("training.learning_rate", t.learning_rate)?;
         ParamError::non_negative("training.weight_decay", t.weight_decay)?;
+        ParamError::non_negative("training.input_noise", t.input_noise)?;
+        ParamError::non_negative("training.gradient_clip", t.gradient_clip)?;
         if !(0.0 < t.validation_fraction && t.validation_fraction < 0.5) {
             return Err(ParamError::new(
                 "training.validation_fraction",
@@ -82,6 +98,15 @@ impl Params for TrainerParams {
                     "names no model, or is zero",
                 ));
             }
+        }
+        for (name, lr) in &self.learning_rates {
+            if !self.models.iter().any(|m| &m.name == name) {
+                return Err(ParamError::new(
+                    format!("learning_rates.{name}"),
+                    "names no model",
+                ));
+            }
+            ParamError::positive(&format!("learning_rates.{name}"), *lr)?;
         }
         ParamError::non_negative("cost_per_sample_us", self.cost_per_sample_us)
     }
@@ -152,6 +177,12 @@ impl Trainer {
 
     fn train_all(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
         self.version += 1;
+        if let Some(path) = &self.p.save_dataset {
+            match bc::save_trajectories(path, &self.trajectories) {
+                Ok(()) => tracing::info!("saved the trajectories to {}", path.display()),
+                Err(e) => tracing::warn!("could not save {}: {e}", path.display()),
+            }
+        }
         let samples: usize = self.trajectories.iter().map(Vec::len).sum();
         tracing::info!(
             trajectories = self.trajectories.len(),
@@ -169,6 +200,12 @@ impl Trainer {
                 .unwrap_or(self.p.training.epochs);
             let config = TrainConfig {
                 epochs,
+                learning_rate: self
+                    .p
+                    .learning_rates
+                    .get(&spec.name)
+                    .copied()
+                    .unwrap_or(self.p.training.learning_rate),
                 ..self.p.training.clone()
             };
             micros += samples as f64 * epochs as f64 * self.p.cost_per_sample_us;
@@ -214,6 +251,12 @@ impl Actor for Trainer {
     ];
 
     fn build(p: TrainerParams, ports: &mut Ports) -> Result<Self, BuildError> {
+        let trajectories = match &p.load_dataset {
+            Some(path) => bc::load_trajectories(path).map_err(|e| {
+                BuildError::Invalid(format!("load_dataset {}: {e}", path.display()))
+            })?,
+            None => Vec::new(),
+        };
         Ok(Self {
             observation: ports.input("observation")?,
             teacher: ports.input("teacher")?,
@@ -223,7 +266,7 @@ impl Actor for Trainer {
             weights: ports.blob_output("weights")?,
             signer: runtime_core::swap::Signer::new(p.signing_key.as_deref())?,
             recording: BTreeMap::new(),
-            trajectories: Vec::new(),
+            trajectories,
             last_obs: None,
             trained_request: 0,
             version: 0,
