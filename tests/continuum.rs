@@ -1,7 +1,6 @@
 //! The continuum system: solver accuracy, the ANODE learned from 25 points, MPPI on the true
 //! plant, and a deterministic run of the quick topology.
 
-use actors::continuum::demos::gaussian;
 use actors::continuum::demos::{OperatorParams, record};
 use actors::continuum::model::Weights;
 use actors::continuum::model::{ForwardModel, ModelKind, ModelSpec};
@@ -12,6 +11,7 @@ use actors::continuum::seeded;
 use actors::continuum::solver::{Method, solve};
 use actors::continuum::train::Sample;
 use actors::continuum::train::{TrainConfig, train};
+use runtime_core::actor::gaussian;
 use std::sync::OnceLock;
 
 /// y′ = −2t·y, y(0) = 1: y(t) = exp(−t²), a non-autonomous field with a known solution.

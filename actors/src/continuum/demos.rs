@@ -11,6 +11,7 @@ use rand::RngExt;
 use serde::Deserialize;
 
 use runtime_core::ParamError;
+use runtime_core::actor::gaussian;
 
 use super::robot::{Actuators, RobotParams, V3, tip};
 use super::train::Sample;
@@ -163,13 +164,6 @@ pub fn record(
         });
     }
     out
-}
-
-/// A standard normal sample (Box–Muller).
-pub fn gaussian(rng: &mut impl rand::Rng) -> f64 {
-    let u1: f64 = 1.0 - rng.random::<f64>();
-    let u2: f64 = rng.random::<f64>();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
 #[cfg(test)]

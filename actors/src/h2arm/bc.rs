@@ -17,6 +17,7 @@ use rand::RngExt;
 
 use super::gru::{CandleGru, ModelSpec, Normalisation, OutputKind, Weights};
 use super::kinematics::MOTORS;
+use runtime_core::actor::gaussian;
 
 /// One step of a teacher trajectory.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -203,13 +204,6 @@ fn with_noise(xs: &[&Vec<[f64; 3]>], sigma: f64, rng: &mut impl rand::Rng) -> Ve
                 .collect()
         })
         .collect()
-}
-
-/// A standard normal draw (Box–Muller).
-fn gaussian(rng: &mut impl rand::Rng) -> f64 {
-    let u: f64 = 1.0 - rng.random::<f64>();
-    let v: f64 = rng.random();
-    (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
 }
 
 /// One optimiser step on `loss`, its gradient scaled down to global norm `clip` if larger

@@ -236,11 +236,7 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
 
-    fn gaussian(rng: &mut rand_chacha::ChaCha8Rng) -> f64 {
-        use rand::RngExt;
-        let (u1, u2): (f64, f64) = (1.0 - rng.random::<f64>(), rng.random());
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
+    use runtime_core::actor::gaussian;
 
     #[test]
     fn the_filter_is_consistent_nees_within_chi_square_bounds() {

@@ -270,12 +270,9 @@ impl Context {
     pub fn rng(&mut self) -> &mut ChaCha8Rng {
         &mut self.rng
     }
-    /// A standard normal sample from the actor's generator (Box–Muller).
+    /// A standard normal sample from the actor's generator ([`gaussian`]).
     pub fn gaussian(&mut self) -> f64 {
-        use rand::RngExt;
-        let u1: f64 = 1.0 - self.rng.random::<f64>();
-        let u2: f64 = self.rng.random::<f64>();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        gaussian(&mut self.rng)
     }
     /// Ticks completed before this one.
     pub fn ticks(&self) -> u64 {
@@ -317,4 +314,12 @@ impl Context {
     pub(crate) fn count_tick(&mut self) {
         self.ticks += 1;
     }
+}
+
+/// A standard normal sample drawn from `rng` (Box–Muller, one draw of each pair).
+pub fn gaussian(rng: &mut impl rand::Rng) -> f64 {
+    use rand::RngExt;
+    let u1: f64 = 1.0 - rng.random::<f64>();
+    let u2: f64 = rng.random::<f64>();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }

@@ -11,9 +11,10 @@
 //!   `enable_safe_overflow` makes a full subscriber queue drop its oldest sample instead of
 //!   blocking the publisher.
 //! - **Latest value**: a subscriber buffer of one sample (overflow keeps the newest) and a
-//!   publisher history of one, so that late joiners get the last value. A housekeeping thread
-//!   refreshes every publisher's connections every [`HOUSEKEEPING`], so a late joiner gets the
-//!   history even from a publisher that is quiet.
+//!   publisher history of one, so that late joiners get the last value. Every send refreshes the
+//!   publisher's connections; a housekeeping thread refreshes those of publishers that sent
+//!   nothing for a round of [`HOUSEKEEPING`], so a late joiner gets the history even from a
+//!   publisher that is quiet.
 //! - **Queue(n)**: a subscriber buffer of `n`. Drops are counted from gaps in the envelope's
 //!   per-publisher sequence; the history sample is filtered out by its publication time
 //!   (`CLOCK_MONOTONIC`, shared by every process of the host).
@@ -149,41 +150,6 @@ impl Default for TopicPlan {
             depth: 16,
             subscribers: 16,
         }
-    }
-}
-
-/// One `ipc`-flavour iceoryx2 port, movable to another thread.
-///
-/// `ipc` ports keep their own state behind an `Rc` (no lock inside any operation, unlike
-/// `ipc_threadsafe`, whose mutex cost about a third of a small message's latency), so iceoryx2
-/// does not mark them `Send`. The node and service state they refer to are `Arc`s and
-/// thread-safe; the port's `Rc` is shared only with the samples it loans or receives. Fixed
-/// messages never let a sample outlive the call that took it (they are written in place and
-/// sent, or read in place and released); a lent blob sample is released only under its
-/// subscriber's lock (see `LentSample`). So when a `Solo` moves, every clone of its `Rc` that
-/// anyone touches moves with it or is touched under the same lock, and a `Solo` is never used
-/// from two threads at once (it is not `Sync`; where two threads need it, it sits behind a
-/// `Mutex`: publishers, which the housekeeping thread refreshes, and blob subscribers).
-struct Solo<T>(T);
-
-// SAFETY: see the type's docs.
-unsafe impl<T> Send for Solo<T> {}
-
-/// A publisher shared by its sender and the housekeeping thread.
-type SharedPublisher<P, H> = Arc<Mutex<Solo<Publisher<Svc, P, H>>>>;
-
-/// A publisher the housekeeping thread refreshes (late joiners get the last value).
-trait Refresh: Send + Sync {
-    fn refresh(&self);
-}
-
-impl<P, H> Refresh for Mutex<Solo<Publisher<Svc, P, H>>>
-where
-    P: Debug + IceoryxSend + ?Sized + 'static,
-    H: Debug + ZeroCopySend + 'static,
-{
-    fn refresh(&self) {
-        let _ = lock(self).0.update_connections();
     }
 }
 
@@ -422,6 +388,35 @@ impl Iceoryx2 {
         })
     }
 
+    /// The service of a fixed-message topic.
+    fn message_service<M: Message>(
+        &self,
+        node: &Node<Svc>,
+        key: &TopicKey,
+    ) -> Result<PubSubFactory<Svc, M, Envelope>, TransportError> {
+        self.pubsub::<M, Envelope>(node, key, M::TYPE_NAME, false, |b| b.open_or_create())
+    }
+
+    /// The service of a blob topic.
+    fn blob_service(
+        &self,
+        node: &Node<Svc>,
+        key: &TopicKey,
+    ) -> Result<PubSubFactory<Svc, [u8], BlobEnvelope>, TransportError> {
+        self.pubsub::<[u8], BlobEnvelope>(node, key, BLOB_TYPE_NAME, true, |b| b.open_or_create())
+    }
+
+    /// `publisher`, shared with the housekeeping thread, which refreshes it while it is quiet.
+    fn shared<P, H>(&self, publisher: Publisher<Svc, P, H>) -> Arc<Shared<P, H>>
+    where
+        P: Debug + IceoryxSend + ?Sized + 'static,
+        H: Debug + ZeroCopySend + 'static,
+    {
+        let shared = Arc::new(Shared::new(publisher));
+        lock(&self.inner.publishers).push(Arc::downgrade(&shared) as Weak<dyn Refresh>);
+        shared
+    }
+
     fn event(&self, key: &TopicKey) -> Result<EventFactory, TransportError> {
         let name = Self::service_name(key)?;
         let plan = self.plan(key);
@@ -625,83 +620,9 @@ impl Stamp {
     }
 }
 
-struct MessageSender<M: Message> {
-    key: TopicKey,
-    publisher: SharedPublisher<M, Envelope>,
-    notifier: Solo<Notifier<Svc>>,
-    stamp: Stamp,
-    tap: Option<Arc<dyn Tap>>,
-    inner: Arc<Inner>,
-}
-
-impl<M: Message> Sender<M> for MessageSender<M> {
-    fn send(&mut self, msg: &M) -> Result<(), TransportError> {
-        if let Some(tap) = &self.tap {
-            tap.published(&self.key, M::TYPE_NAME, msg.as_bytes());
-        }
-        {
-            let publisher = lock(&self.publisher);
-            let mut sample = publisher
-                .0
-                .loan_uninit()
-                .map_err(|e| backend(&self.key, "loaning a sample", e))?;
-            *sample.user_header_mut() = self.stamp.next();
-            // One copy, straight into shared memory (`write_payload` takes the value, which
-            // for a large message can mean a second copy through the stack).
-            // SAFETY: the loaned payload is a valid, exclusive slot for one `M`, and `msg` is a
-            // whole `M` outside shared memory; after the copy the slot is initialised.
-            let sample = unsafe {
-                std::ptr::copy_nonoverlapping(msg, sample.payload_mut().as_mut_ptr(), 1);
-                sample.assume_init()
-            };
-            sample
-                .send()
-                .map_err(|e| backend(&self.key, "sending", e))?;
-        }
-        self.inner.sent.fetch_add(1, Ordering::Relaxed);
-        let _ = self.notifier.0.notify();
-        Ok(())
-    }
-}
-
-struct MessageReceiver<M: Message> {
-    subscriber: Solo<Subscriber<Svc, M, Envelope>>,
-    gaps: Gaps,
-    _wake: Option<WakeGuard>,
-    failed: bool,
-}
-
-impl<M: Message> Receiver<M> for MessageReceiver<M> {
-    fn try_recv(&mut self) -> Option<M> {
-        let mut got = None;
-        self.try_recv_with(&mut |m| got = Some(*m));
-        got
-    }
-
-    fn try_recv_with(&mut self, f: &mut dyn FnMut(&M)) -> bool {
-        loop {
-            match self.subscriber.0.receive() {
-                Ok(Some(sample)) => {
-                    if self.gaps.accept(sample.user_header()) {
-                        // Shown in place; the sample goes back when this returns.
-                        f(sample.payload());
-                        return true;
-                    }
-                }
-                Ok(None) => return false,
-                Err(e) => {
-                    if !std::mem::replace(&mut self.failed, true) {
-                        tracing::warn!("iceoryx2 receive failed: {e:?}");
-                    }
-                    return false;
-                }
-            }
-        }
-    }
-    fn dropped(&self) -> u64 {
-        self.gaps.dropped
-    }
-}
+#[path = "shm_ports.rs"]
+mod ports;
+use ports::{MessageReceiver, MessageSender, Refresh, Shared, Solo};
 
 #[path = "shm_blob.rs"]
 mod blob;
@@ -715,13 +636,10 @@ impl Transport for Iceoryx2 {
     fn publisher<M: Message>(&self, key: &TopicKey) -> Result<Box<dyn Sender<M>>, TransportError> {
         let publisher = {
             let node = lock(&self.inner.node);
-            let service = self
-                .pubsub::<M, Envelope>(&node, key, M::TYPE_NAME, false, |b| b.open_or_create())?;
+            let service = self.message_service::<M>(&node, key)?;
             let create = || service.publisher_builder().max_loaned_samples(2).create();
-            let publisher = Self::retry_publisher(&node, key, create)?;
-            Arc::new(Mutex::new(Solo(publisher)))
+            self.shared(Self::retry_publisher(&node, key, create)?)
         };
-        lock(&self.inner.publishers).push(Arc::downgrade(&publisher) as Weak<dyn Refresh>);
         Ok(Box::new(MessageSender {
             key: key.clone(),
             publisher,
@@ -741,17 +659,10 @@ impl Transport for Iceoryx2 {
         let depth = depth(mode)?;
         let subscriber = {
             let node = lock(&self.inner.node);
-            let service = self
-                .pubsub::<M, Envelope>(&node, key, M::TYPE_NAME, false, |b| b.open_or_create())?;
-            let subscriber = service
-                .subscriber_builder()
-                .buffer_size(depth)
-                .create()
-                .map_err(|e| backend(key, "creating the subscriber", e))?;
-            Solo(subscriber)
+            subscribe(&self.message_service::<M>(&node, key)?, key, depth)?
         };
         Ok(Box::new(MessageReceiver {
-            subscriber,
+            subscriber: Solo(subscriber),
             gaps: Gaps::new(mode),
             _wake: self.listen(key, wake)?,
             failed: false,
@@ -761,10 +672,7 @@ impl Transport for Iceoryx2 {
     fn blob_publisher(&self, key: &TopicKey) -> Result<Box<dyn Sender<Blob>>, TransportError> {
         let publisher = {
             let node = lock(&self.inner.node);
-            let service =
-                self.pubsub::<[u8], BlobEnvelope>(&node, key, BLOB_TYPE_NAME, true, |b| {
-                    b.open_or_create()
-                })?;
+            let service = self.blob_service(&node, key)?;
             let create = || {
                 service
                     .publisher_builder()
@@ -773,10 +681,8 @@ impl Transport for Iceoryx2 {
                     .max_loaned_samples(2)
                     .create()
             };
-            let publisher = Self::retry_publisher(&node, key, create)?;
-            Arc::new(Mutex::new(Solo(publisher)))
+            self.shared(Self::retry_publisher(&node, key, create)?)
         };
-        lock(&self.inner.publishers).push(Arc::downgrade(&publisher) as Weak<dyn Refresh>);
         Ok(Box::new(BlobSender {
             key: key.clone(),
             publisher,
@@ -796,24 +702,32 @@ impl Transport for Iceoryx2 {
         let depth = depth(mode)?;
         let subscriber = {
             let node = lock(&self.inner.node);
-            let service =
-                self.pubsub::<[u8], BlobEnvelope>(&node, key, BLOB_TYPE_NAME, true, |b| {
-                    b.open_or_create()
-                })?;
-            let subscriber = service
-                .subscriber_builder()
-                .buffer_size(depth)
-                .create()
-                .map_err(|e| backend(key, "creating the subscriber", e))?;
-            Arc::new(Mutex::new(Solo(subscriber)))
+            subscribe(&self.blob_service(&node, key)?, key, depth)?
         };
         Ok(Box::new(BlobReceiver {
-            subscriber,
+            subscriber: Arc::new(Mutex::new(Solo(subscriber))),
             gaps: Gaps::new(mode),
             lent: Vec::new(),
             _wake: self.listen(key, wake)?,
         }))
     }
+}
+
+/// A subscriber of `service` with a buffer of `depth` samples.
+fn subscribe<P, H>(
+    service: &PubSubFactory<Svc, P, H>,
+    key: &TopicKey,
+    depth: usize,
+) -> Result<Subscriber<Svc, P, H>, TransportError>
+where
+    P: Debug + IceoryxSend + ?Sized + 'static,
+    H: Debug + ZeroCopySend + 'static,
+{
+    service
+        .subscriber_builder()
+        .buffer_size(depth)
+        .create()
+        .map_err(|e| backend(key, "creating the subscriber", e))
 }
 
 #[cfg(test)]

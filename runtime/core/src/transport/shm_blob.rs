@@ -11,7 +11,7 @@ type BlobSubscriber = Arc<Mutex<Solo<Subscriber<Svc, [u8], BlobEnvelope>>>>;
 
 pub(super) struct BlobSender {
     pub(super) key: TopicKey,
-    pub(super) publisher: SharedPublisher<[u8], BlobEnvelope>,
+    pub(super) publisher: Arc<Shared<[u8], BlobEnvelope>>,
     pub(super) notifier: Solo<Notifier<Svc>>,
     pub(super) stamp: Stamp,
     pub(super) tap: Option<Arc<dyn Tap>>,
@@ -35,14 +35,13 @@ impl Sender<Blob> for BlobSender {
             bytes.extend_from_slice(&blob.data);
             tap.published(&self.key, BLOB_TYPE_NAME, &bytes);
         }
-        {
-            let publisher = lock(&self.publisher);
+        let (key, stamp) = (&self.key, &mut self.stamp);
+        self.publisher.send(|publisher| {
             let mut sample = publisher
-                .0
                 .loan_slice_uninit(blob.data.len())
-                .map_err(|e| backend(&self.key, "loaning a blob", e))?;
+                .map_err(|e| backend(key, "loaning a blob", e))?;
             let header = sample.user_header_mut();
-            header.envelope = self.stamp.next();
+            header.envelope = stamp.next();
             header.header = blob.header;
             header.format_len = format.len() as u64;
             header.format = [0; MAX_FORMAT_LEN];
@@ -50,8 +49,8 @@ impl Sender<Blob> for BlobSender {
             sample
                 .write_from_slice(&blob.data)
                 .send()
-                .map_err(|e| backend(&self.key, "sending a blob", e))?;
-        }
+                .map_err(|e| backend(key, "sending a blob", e))
+        })?;
         self.inner.sent.fetch_add(1, Ordering::Relaxed);
         let _ = self.notifier.0.notify();
         Ok(())
