@@ -9,13 +9,13 @@
 //!
 //! - **One-way latency**: ping-pong, half the round trip, for payloads from 64 B to 4 MiB
 //!   (fixed messages up to 64 KiB, blobs above). "Ours" is [`Zenoh`]: publisher and queue
-//!   subscriber, the receiver polled with `try_recv` in a spin loop. "Raw" is plain zenoh with
+//!   subscriber, the receiver polled with `try_recv_with` (reading in place) in a spin loop. "Raw" is plain zenoh with
 //!   the same settings (fixed: `express`, priority `DataHigh`, congestion `Block`; blobs:
 //!   priority `Data`, `Block`), the same encoding, the same payload bytes and a 17-byte
 //!   attachment; its subscriber callback pushes the sequence number read in place (fixed) or
 //!   the payload handle (blobs) into a lock-free queue the measuring thread spins on. The
-//!   runtime's receiver also checks the sample, decodes it and feeds it through an in-process
-//!   topic (copying it out); the echoes send a fresh payload (fixed) or forward what they got
+//!   runtime's receiver also checks the sample and passes it through an in-process topic to the
+//!   input, which decodes it; the echoes send a fresh payload (fixed) or forward what they got
 //!   (blobs) on both sides.
 //! - **Throughput**: a burst of fixed messages, sent back to back, into a queue(1024)
 //!   subscriber in a sink process that counts them (rate between the first and the last it
@@ -190,6 +190,13 @@ fn payload_of(sample: &Sample) -> ZBytes {
     sample.payload().clone()
 }
 
+/// The sequence number of the next message, read in place (as `Input::recv` reads).
+fn seq_in_place<M: Message>(rx: &mut dyn runtime_core::transport::Receiver<M>) -> Option<u64> {
+    let mut seq = None;
+    rx.try_recv_with(&mut |m| seq = Some(m.header().seq));
+    seq
+}
+
 // ---- the echo process ------------------------------------------------------------------------
 
 fn echo_ours<M: Message>(run: &str, endpoint: &str, count: u64) {
@@ -200,9 +207,11 @@ fn echo_ours<M: Message>(run: &str, endpoint: &str, count: u64) {
         .expect("ping subscriber");
     let mut tx = t.publisher::<M>(&key(run, "pong")).expect("pong");
     wait_routed(&t);
+    let mut reply = <M as bytemuck::Zeroable>::zeroed();
     for _ in 0..count {
-        let m = spin(|| rx.try_recv());
-        tx.send(&m).expect("pong");
+        // Reads the ping where it lies and answers with a fresh message, as the raw echo does.
+        reply.header_mut().seq = spin(|| seq_in_place(rx.as_mut()));
+        tx.send(&reply).expect("pong");
     }
     std::thread::sleep(Duration::from_millis(100));
 }
@@ -374,12 +383,8 @@ fn ping_ours<M: Message>(role: &str, rounds: u64) -> Vec<f64> {
         m.header_mut().seq = n + 1;
         let t0 = Instant::now();
         tx.send(&m).expect("ping");
-        // Looks at the message where it landed (moving a 64 KiB value through `filter`
-        // would time the bench's copies, not the transport's).
-        spin(|| {
-            let got = rx.try_recv();
-            (got.as_ref()?.header().seq == n + 1).then_some(())
-        });
+        // Looks at the message where it lands, as an input does (`try_recv_with`).
+        spin(|| (seq_in_place(rx.as_mut())? == n + 1).then_some(()));
         if n >= warm {
             out.push(t0.elapsed().as_secs_f64() * 1e6 / 2.0);
         }

@@ -187,6 +187,9 @@ impl RemoteNode {
         let watch = session
             .liveliness()
             .declare_subscriber(format!("rt/{topology}/@node/{node}"))
+            // With history, a node whose token was declared before this watch still counts as
+            // seen, so its departure ends the run instead of leaving a reply awaited forever.
+            .history(true)
             .callback(move |s| match s.kind() {
                 SampleKind::Put => seen.store(true, Ordering::Relaxed),
                 SampleKind::Delete if seen.load(Ordering::Relaxed) => {

@@ -16,7 +16,7 @@ use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering, fence};
 use std::sync::{Arc, Mutex, PoisonError};
 
-use arc_swap::ArcSwap;
+use arc_swap::{ArcSwap, ArcSwapOption};
 use crossbeam_queue::ArrayQueue;
 
 use super::{InputMode, Receiver, Sender, Tap, TopicKey, Transport, TransportError, Wake};
@@ -113,6 +113,38 @@ impl Transport for InProcess {
         wake: Option<Arc<dyn Wake>>,
     ) -> Result<Box<dyn Receiver<Blob>>, TransportError> {
         let topic = self.topic::<Blob, MutexCell<Blob>>(key, BLOB_TYPE_NAME)?;
+        Ok(Box::new(Topic::subscribe(&topic, mode, wake)?))
+    }
+}
+
+/// A value a topic shares by reference (cheap to clone), for topics internal to a transport:
+/// the zenoh hubs pass received samples through such topics undecoded.
+pub(crate) trait SharedValue: Clone + Send + Sync + 'static {
+    /// The value as bytes, for taps.
+    fn with_bytes(&self, f: &mut dyn FnMut(&[u8]));
+}
+
+impl InProcess {
+    /// The publisher of a topic of shared values named `type_name`.
+    pub(crate) fn shared_publisher<T: SharedValue>(
+        &self,
+        key: &TopicKey,
+        type_name: &'static str,
+    ) -> Result<Box<dyn Sender<T>>, TransportError> {
+        let topic = self.topic::<T, SwapCell<T>>(key, type_name)?;
+        topic.claim_publisher()?;
+        Ok(Box::new(TopicSender { topic }))
+    }
+
+    /// A subscriber of a topic of shared values named `type_name`.
+    pub(crate) fn shared_subscriber<T: SharedValue>(
+        &self,
+        key: &TopicKey,
+        type_name: &'static str,
+        mode: InputMode,
+        wake: Option<Arc<dyn Wake>>,
+    ) -> Result<Box<dyn Receiver<T>>, TransportError> {
+        let topic = self.topic::<T, SwapCell<T>>(key, type_name)?;
         Ok(Box::new(Topic::subscribe(&topic, mode, wake)?))
     }
 }
@@ -220,6 +252,36 @@ impl LatestCell<Blob> for MutexCell<Blob> {
         bytes.push(0);
         bytes.extend_from_slice(&value.data);
         f(&bytes);
+    }
+}
+
+/// A latest value swapped in whole behind an `Arc`: lock-free and allocation-free for readers
+/// (a clone of a shared value is a reference count); the writer allocates.
+struct SwapCell<T> {
+    slot: ArcSwapOption<(u64, T)>,
+}
+
+impl<T: SharedValue> LatestCell<T> for SwapCell<T> {
+    fn new() -> Self {
+        Self {
+            slot: ArcSwapOption::empty(),
+        }
+    }
+
+    fn store(&self, value: &T) {
+        let count = self.slot.load().as_ref().map_or(1, |held| held.0 + 1);
+        self.slot.store(Some(Arc::new((count, value.clone()))));
+    }
+
+    fn load(&self) -> Option<(u64, T)> {
+        self.slot
+            .load()
+            .as_ref()
+            .map(|held| (held.0, held.1.clone()))
+    }
+
+    fn with_bytes(value: &T, f: &mut dyn FnMut(&[u8])) {
+        value.with_bytes(f);
     }
 }
 

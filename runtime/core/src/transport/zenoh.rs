@@ -18,9 +18,10 @@
 //!   in-process transport's semantics (lock-free latest slot, bounded queues that drop the
 //!   oldest and count, wake-ups). Samples are accepted in sequence order per publisher instance:
 //!   a duplicate or older one is discarded; gaps in a queue hub's sequence (lost on the network)
-//!   are counted as drops. A received blob is copied once out of zenoh's fragments into a
-//!   buffer recycled from a small pool (fresh megabytes would cost more in page faults than
-//!   the copy).
+//!   are counted as drops. A fixed message travels through the hub as zenoh's sample itself
+//!   and is decoded once, by the input that reads it (in place when it is one aligned piece);
+//!   a received blob is copied once out of zenoh's fragments into a buffer recycled from a
+//!   small pool (fresh megabytes would cost more in page faults than the copy). See `hub`.
 //! - **Joining**: every publisher declares a queryable `<key>/@pub/<id>` that answers with
 //!   its type (the reply's encoding) and its last value, marked as a *replay*. A new hub
 //!   declares its subscriber, then queries every publisher of its key and waits for the
@@ -45,11 +46,15 @@ use zenoh::Wait;
 use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::query::{ConsolidationMode, QueryTarget};
-use zenoh::sample::{Sample, SampleKind};
+use zenoh::sample::Sample;
 
+use self::hub::{Arrived, Graveyard, HubReceiver, Intake, MessageHubReceiver, arrive, decode_blob};
+pub use self::hub::{
+    GRAVEYARD_DEPTH, RECYCLED_BUFFERS, RECYCLED_MAX_BYTES, RECYCLED_MIN_BYTES, SPARE_BUFFERS,
+};
 use super::inproc::InProcess;
 use super::{InputMode, Receiver, Sender, Tap, TopicKey, Transport, TransportError, Wake};
-use crate::message::{BLOB_TYPE_NAME, Blob, Bytes, Message};
+use crate::message::{BLOB_TYPE_NAME, Blob, Message};
 
 /// The zenoh key expression of a topic: `rt/<topology>/<actor>/<port>`.
 pub fn key_expr(key: &TopicKey) -> String {
@@ -166,6 +171,8 @@ struct Inner {
 struct Hub {
     _subscriber: zenoh::pubsub::Subscriber<()>,
     gaps: Arc<AtomicU64>,
+    /// Messages its inputs have read, released (and their buffers kept) on the receive thread.
+    graveyard: Arc<Graveyard>,
 }
 
 impl Zenoh {
@@ -230,21 +237,22 @@ impl Zenoh {
     }
 
     /// Makes sure the hub of `key` for `latest`/queue inputs exists, feeding its in-process
-    /// topic through the sender `make_feed` opens, and returns its gap counter.
+    /// topic through the sender `make_feed` opens, and returns its gap counter and graveyard.
     fn ensure_hub<T: Send + 'static>(
         &self,
         key: &TopicKey,
         latest: bool,
         type_name: &'static str,
         make_feed: impl FnOnce() -> Result<Box<dyn Sender<T>>, TransportError>,
-        decode: fn(&ZBytes) -> Option<T>,
-    ) -> Result<Arc<AtomicU64>, TransportError> {
+        decode: fn(&ZBytes, &Graveyard) -> Option<T>,
+    ) -> Result<(Arc<AtomicU64>, Arc<Graveyard>), TransportError> {
         let mut hubs = lock(&self.inner.hubs);
         if let Some(hub) = hubs.get(&(key.clone(), latest)) {
-            return Ok(Arc::clone(&hub.gaps));
+            return Ok((Arc::clone(&hub.gaps), Arc::clone(&hub.graveyard)));
         }
         let feed = make_feed()?;
         let gaps = Arc::new(AtomicU64::new(0));
+        let graveyard: Arc<Graveyard> = Arc::default();
         let received = self.inner.sync.received_counter(key);
         let topic = key_expr(key);
         let intake = Arc::new(Mutex::new(Intake {
@@ -257,6 +265,7 @@ impl Zenoh {
             gaps: Arc::clone(&gaps),
             counters: Arc::clone(&self.inner.counters),
             received,
+            graveyard: Arc::clone(&graveyard),
         }));
         let live = Arc::clone(&intake);
         let subscriber = self
@@ -281,9 +290,10 @@ impl Zenoh {
             Hub {
                 _subscriber: subscriber,
                 gaps: Arc::clone(&gaps),
+                graveyard: Arc::clone(&graveyard),
             },
         );
-        Ok(gaps)
+        Ok((gaps, graveyard))
     }
 
     /// Queries the publishers of `topic`, feeds their last values to `intake`, and returns how
@@ -389,65 +399,6 @@ impl Zenoh {
     }
 }
 
-/// What a hub does with each sample: checks, orders, decodes, feeds the local topic.
-struct Intake<T> {
-    name: String,
-    expected: Encoding,
-    latest: bool,
-    /// (publisher instance, last sequence number) of what was passed on.
-    last: (u64, u64),
-    feed: Box<dyn Sender<T>>,
-    decode: fn(&ZBytes) -> Option<T>,
-    gaps: Arc<AtomicU64>,
-    counters: Arc<Counters>,
-    /// This topic's received count, if this hub is the one that counts it.
-    received: Option<Arc<AtomicU64>>,
-}
-
-impl<T> Intake<T> {
-    fn take(&mut self, sample: &Sample) {
-        if sample.kind() != SampleKind::Put {
-            return;
-        }
-        if sample.encoding() != &self.expected {
-            let why = format!("encoding `{}`", sample.encoding());
-            self.counters.reject(&self.name, &why);
-            return;
-        }
-        let Some(att) = sample
-            .attachment()
-            .and_then(|a| Attachment::from_bytes(&a.to_bytes()))
-        else {
-            self.counters.reject(&self.name, "no valid attachment");
-            return;
-        };
-        if att.replay && !self.latest {
-            return;
-        }
-        if att.publisher == self.last.0 {
-            if att.seq <= self.last.1 {
-                return;
-            }
-            if !self.latest {
-                let lost = att.seq - self.last.1 - 1;
-                self.gaps.fetch_add(lost, Ordering::Relaxed);
-            }
-        }
-        let Some(value) = (self.decode)(sample.payload()) else {
-            self.counters
-                .reject(&self.name, "payload of the wrong length or shape");
-            return;
-        };
-        self.last = (att.publisher, att.seq);
-        if self.feed.send(&value).is_ok()
-            && !att.replay
-            && let Some(r) = &self.received
-        {
-            r.fetch_add(1, Ordering::Release);
-        }
-    }
-}
-
 /// The sending half shared by fixed messages and blobs.
 struct ZenohSender {
     key: TopicKey,
@@ -509,93 +460,6 @@ fn blob_payload(blob: &Blob) -> ZBytes {
     writer.finish()
 }
 
-/// The blob in `payload`, copied once from zenoh's pieces (a large sample arrives in fragments)
-/// into a [`RecycledBuffer`].
-fn decode_blob(payload: &ZBytes) -> Option<Blob> {
-    let mut format: Vec<u8> = Vec::new();
-    let mut data: Option<Vec<u8>> = None;
-    for piece in payload.slices() {
-        match &mut data {
-            Some(d) => d.extend_from_slice(piece),
-            None => match piece.iter().position(|&b| b == 0) {
-                Some(zero) => {
-                    format.extend_from_slice(&piece[..zero]);
-                    let mut d = RecycledBuffer::take(payload.len() - format.len() - 1);
-                    d.extend_from_slice(&piece[zero + 1..]);
-                    data = Some(d);
-                }
-                None if format.len() + piece.len() <= 256 => format.extend_from_slice(piece),
-                None => return None,
-            },
-        }
-    }
-    let format = std::str::from_utf8(&format).ok()?;
-    let data = RecycledBuffer(data?);
-    Some(Blob::new(format, Bytes::from_owner(Arc::new(data))))
-}
-
-/// The data of a received blob, whose allocation goes back to a small process-wide pool when
-/// the last clone of the blob is dropped. A fresh megabyte-sized allocation is fresh memory
-/// from the kernel (hundreds of page faults and zeroed pages, more than the copy itself);
-/// reused buffers are already mapped. At most [`RECYCLED_BUFFERS`] buffers of at most
-/// [`RECYCLED_MAX_BYTES`] each are kept.
-struct RecycledBuffer(Vec<u8>);
-
-/// Buffers the pool keeps at most.
-pub const RECYCLED_BUFFERS: usize = 8;
-/// Smallest buffer the pool keeps (smaller ones are cheap to allocate).
-pub const RECYCLED_MIN_BYTES: usize = 64 << 10;
-/// Largest buffer the pool keeps (bigger blobs are freed as usual).
-pub const RECYCLED_MAX_BYTES: usize = 8 << 20;
-
-static RECYCLED: Mutex<Vec<Vec<u8>>> = Mutex::new(Vec::new());
-
-impl RecycledBuffer {
-    /// An empty buffer with room for `len` bytes: the smallest pooled one that fits, or a new
-    /// one.
-    fn take(len: usize) -> Vec<u8> {
-        if (RECYCLED_MIN_BYTES..=RECYCLED_MAX_BYTES).contains(&len) {
-            let mut pool = lock(&RECYCLED);
-            let fit = (0..pool.len())
-                .filter(|&i| pool[i].capacity() >= len)
-                .min_by_key(|&i| pool[i].capacity());
-            if let Some(i) = fit {
-                let mut buffer = pool.swap_remove(i);
-                buffer.clear();
-                return buffer;
-            }
-        }
-        Vec::with_capacity(len)
-    }
-}
-
-impl AsRef<[u8]> for RecycledBuffer {
-    fn as_ref(&self) -> &[u8] {
-        &self.0
-    }
-}
-
-impl Drop for RecycledBuffer {
-    fn drop(&mut self) {
-        let capacity = self.0.capacity();
-        if !(RECYCLED_MIN_BYTES..=RECYCLED_MAX_BYTES).contains(&capacity) {
-            return;
-        }
-        // Never wait here (the last clone may be dropped anywhere): if the pool is busy, free.
-        let Ok(mut pool) = RECYCLED.try_lock() else {
-            return;
-        };
-        if pool.len() < RECYCLED_BUFFERS {
-            pool.push(std::mem::take(&mut self.0));
-        } else if let Some(smallest) = (0..pool.len()).min_by_key(|&i| pool[i].capacity())
-            && pool[smallest].capacity() < capacity
-        {
-            // Keep the larger buffers: they are the expensive ones to map again.
-            pool[smallest] = std::mem::take(&mut self.0);
-        }
-    }
-}
-
 impl Sender<Blob> for BlobSender {
     fn send(&mut self, blob: &Blob) -> Result<(), TransportError> {
         let payload = blob_payload(blob);
@@ -604,60 +468,6 @@ impl Sender<Blob> for BlobSender {
         }
         self.inner.put(payload)
     }
-}
-
-/// A local input fed by a hub; network gaps since it joined count as drops.
-struct HubReceiver<T> {
-    inner: Box<dyn Receiver<T>>,
-    gaps: Arc<AtomicU64>,
-    gaps_at_join: u64,
-}
-
-impl<T> HubReceiver<T> {
-    fn new(inner: Box<dyn Receiver<T>>, gaps: Arc<AtomicU64>, mode: InputMode) -> Self {
-        let gaps_at_join = match mode {
-            InputMode::Latest => u64::MAX,
-            InputMode::Queue(_) => gaps.load(Ordering::Relaxed),
-        };
-        Self {
-            inner,
-            gaps,
-            gaps_at_join,
-        }
-    }
-}
-
-impl<T> Receiver<T> for HubReceiver<T> {
-    fn try_recv(&mut self) -> Option<T> {
-        self.inner.try_recv()
-    }
-
-    fn try_recv_with(&mut self, f: &mut dyn FnMut(&T)) -> bool {
-        self.inner.try_recv_with(f)
-    }
-
-    fn dropped(&self) -> u64 {
-        let lost = self
-            .gaps
-            .load(Ordering::Relaxed)
-            .saturating_sub(self.gaps_at_join);
-        self.inner.dropped() + lost
-    }
-}
-
-/// The message in `payload`, copied once from zenoh's pieces; `None` for the wrong length.
-fn decode_message<M: Message>(payload: &ZBytes) -> Option<M> {
-    if payload.len() != std::mem::size_of::<M>() {
-        return None;
-    }
-    let mut message = M::zeroed();
-    let bytes = bytemuck::bytes_of_mut(&mut message);
-    let mut at = 0;
-    for piece in payload.slices() {
-        bytes.get_mut(at..at + piece.len())?.copy_from_slice(piece);
-        at += piece.len();
-    }
-    (at == bytes.len()).then_some(message)
 }
 
 impl Transport for Zenoh {
@@ -685,10 +495,12 @@ impl Transport for Zenoh {
         let latest = mode == InputMode::Latest;
         let hub = Self::hub_key(key, latest);
         let wake = self.inner.sync.wrap_wake(wake);
-        let rx = self.inner.local.subscriber::<M>(&hub, mode, wake)?;
-        let feed = || self.inner.local.publisher::<M>(&hub);
-        let gaps = self.ensure_hub(key, latest, M::TYPE_NAME, feed, decode_message::<M>)?;
-        Ok(Box::new(HubReceiver::new(rx, gaps, mode)))
+        let local = &self.inner.local;
+        let rx = local.shared_subscriber::<Arrived>(&hub, M::TYPE_NAME, mode, wake)?;
+        let feed = || local.shared_publisher::<Arrived>(&hub, M::TYPE_NAME);
+        let (gaps, graveyard) = self.ensure_hub(key, latest, M::TYPE_NAME, feed, arrive::<M>)?;
+        let rx = HubReceiver::new(rx, gaps, mode);
+        Ok(Box::new(MessageHubReceiver::<M>::new(rx, graveyard)))
     }
 
     fn blob_publisher(&self, key: &TopicKey) -> Result<Box<dyn Sender<Blob>>, TransportError> {
@@ -712,11 +524,13 @@ impl Transport for Zenoh {
         let wake = self.inner.sync.wrap_wake(wake);
         let rx = self.inner.local.blob_subscriber(&hub, mode, wake)?;
         let feed = || self.inner.local.blob_publisher(&hub);
-        let gaps = self.ensure_hub(key, latest, BLOB_TYPE_NAME, feed, decode_blob)?;
+        let (gaps, _) = self.ensure_hub(key, latest, BLOB_TYPE_NAME, feed, decode_blob)?;
         Ok(Box::new(HubReceiver::new(rx, gaps, mode)))
     }
 }
 
+#[path = "zenoh_hub.rs"]
+mod hub;
 #[path = "zenoh_sync.rs"]
 mod sync;
 

@@ -175,18 +175,82 @@ fn a_received_blob_lands_in_a_recycled_buffer() {
         bytes.extend(std::iter::repeat_n(fill, len));
         ZBytes::from(bytes)
     };
-    let first = decode_blob(&payload(1)).expect("a blob");
+    let first = decode_blob(&payload(1), &Graveyard::default()).expect("a blob");
     assert_eq!(&*first.format, "test/bytes");
     assert!(first.data.len() == len && first.data.iter().all(|&b| b == 1));
     let address = first.data.as_ptr();
     drop(first);
-    let second = decode_blob(&payload(2)).expect("a blob");
+    let second = decode_blob(&payload(2), &Graveyard::default()).expect("a blob");
     assert!(second.data.len() == len && second.data.iter().all(|&b| b == 2));
     assert_eq!(second.data.as_ptr(), address, "the buffer was not reused");
     // Blobs too large for the pool are still whole.
     let big = RECYCLED_MAX_BYTES + 1;
     let mut bytes = b"x\0".to_vec();
     bytes.resize(2 + big, 7);
-    let blob = decode_blob(&ZBytes::from(bytes)).expect("a large blob");
+    let blob = decode_blob(&ZBytes::from(bytes), &Graveyard::default()).expect("a large blob");
     assert!(blob.data.len() == big && blob.data.iter().all(|&b| b == 7));
+}
+
+crate::message! {
+    /// A message larger than one zenoh batch, so that it arrives in fragments.
+    pub struct Wide = "test.Wide" {
+        pub header: crate::Header,
+        pub words: [[[u64; 32]; 32]; 9],
+    }
+}
+
+#[test]
+fn a_hub_input_reads_a_message_in_place_and_its_buffer_is_recycled() {
+    let local = InProcess::new();
+    let key = unique_key("wide");
+    let graveyard: Arc<Graveyard> = Arc::default();
+    let mut feed = local
+        .shared_publisher::<Arrived>(&key, Wide::TYPE_NAME)
+        .expect("feed");
+    let rx = local
+        .shared_subscriber::<Arrived>(&key, Wide::TYPE_NAME, InputMode::Queue(4), None)
+        .expect("input");
+    let gaps = Arc::new(AtomicU64::new(0));
+    let rx = HubReceiver::new(rx, gaps, InputMode::Queue(4));
+    let mut rx = MessageHubReceiver::<Wide>::new(rx, Arc::clone(&graveyard));
+    let mut message = Wide::default();
+    for (i, w) in message.words.iter_mut().flatten().flatten().enumerate() {
+        *w = i as u64 * 3 + 1;
+    }
+    let bytes = bytemuck::bytes_of(&message);
+    // Three pieces at odd offsets, as a fragmented sample arrives.
+    let mut writer = ZBytes::writer();
+    for part in [&bytes[..1001], &bytes[1001..40_003], &bytes[40_003..]] {
+        writer.append(ZBytes::from(part.to_vec()));
+    }
+    let pieces = writer.finish();
+    assert_eq!(pieces.slices().count(), 3);
+    let arrived = arrive::<Wide>(&pieces, &graveyard).expect("the right length");
+    let at = bytemuck::cast_slice::<u64, u8>(&arrived.0).as_ptr();
+    feed.send(&arrived).expect("fed");
+    drop(arrived);
+    let mut seen = None;
+    assert!(rx.try_recv_with(&mut |m| {
+        seen = Some((std::ptr::from_ref(m).cast::<u8>(), m.words));
+    }));
+    let (read_at, words) = seen.expect("read");
+    assert_eq!(read_at, at, "not read where it arrived");
+    assert_eq!(words, message.words);
+    // The read message waits for the receive thread; once the next one has taken its place
+    // in the latest slot, its buffer is kept for the one after.
+    assert_eq!(graveyard.counts(), (1, 0));
+    let next = arrive::<Wide>(&pieces, &graveyard).expect("the right length");
+    feed.send(&next).expect("fed");
+    drop(next);
+    graveyard.release();
+    assert_eq!(graveyard.counts(), (0, 1));
+    assert_eq!(rx.try_recv().map(|m| m.words), Some(message.words));
+    let again = arrive::<Wide>(&pieces, &graveyard).expect("the right length");
+    assert_eq!(
+        bytemuck::cast_slice::<u64, u8>(&again.0).as_ptr(),
+        at,
+        "not recycled"
+    );
+    // The wrong length never becomes a message.
+    assert!(arrive::<Wide>(&ZBytes::from(vec![0u8; 100]), &graveyard).is_none());
 }
