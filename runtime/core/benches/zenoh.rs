@@ -15,8 +15,8 @@
 //!   attachment; its subscriber callback pushes the sequence number read in place (fixed) or
 //!   the payload handle (blobs) into a lock-free queue the measuring thread spins on. The
 //!   runtime's receiver also checks the sample and passes it through an in-process topic to the
-//!   input, which decodes it; the echoes send a fresh payload (fixed) or forward what they got
-//!   (blobs) on both sides.
+//!   input, which reads it in place; the echoes send a fresh payload (fixed) or forward what
+//!   they got (blobs) on both sides, and both sides look at a blob's first byte where it lies.
 //! - **Throughput**: a burst of fixed messages, sent back to back, into a queue(1024)
 //!   subscriber in a sink process that counts them (rate between the first and the last it
 //!   received, and how many of the burst it got; congestion `Block` makes the publisher wait
@@ -184,6 +184,18 @@ fn first_byte(sample: &Sample) -> u8 {
     let mut b = [0u8; 1];
     let _ = sample.payload().reader().read_exact(&mut b);
     b[0]
+}
+
+/// The first byte of a blob, read where it lies (as the raw side reads it: joining a
+/// fragmented blob into one slice would copy it all).
+fn first_byte_of(blob: &Blob) -> Option<u8> {
+    let mut first = None;
+    blob.data.for_each_piece(&mut |piece| {
+        if first.is_none() {
+            first = piece.first().copied();
+        }
+    });
+    first
 }
 
 fn payload_of(sample: &Sample) -> ZBytes {
@@ -434,7 +446,7 @@ fn ping_blob_ours(len: usize, rounds: u64) -> Vec<f64> {
         let blob = Blob::new("bench/bytes", data.clone());
         let t0 = Instant::now();
         tx.send(&blob).expect("send");
-        spin(|| rx.try_recv().filter(|b| b.data[0] == n as u8));
+        spin(|| rx.try_recv().filter(|b| first_byte_of(b) == Some(n as u8)));
         if n >= warm {
             out.push(t0.elapsed().as_secs_f64() * 1e6 / 2.0);
         }

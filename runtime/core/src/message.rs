@@ -414,21 +414,83 @@ impl Blob {
 
 /// The bytes of a [`Blob`]: shared, immutable, cheap to clone. They live on the heap, or, for a
 /// large blob received through iceoryx2, in the publisher's shared memory (zero-copy: the
-/// sample is lent to the receiver until the last clone is dropped).
+/// sample is lent to the receiver until the last clone is dropped), or, for a blob received
+/// through zenoh, in the network buffers it arrived in, in [`Pieces`]. Pieces are joined into
+/// one buffer (once) when the bytes are first read as a slice; [`Bytes::len`],
+/// [`Bytes::for_each_piece`], cloning and publishing the blob again never join them.
 #[derive(Clone)]
-pub struct Bytes(Arc<dyn AsRef<[u8]> + Send + Sync>);
+pub struct Bytes(Held);
+
+#[derive(Clone)]
+enum Held {
+    Whole(Arc<dyn AsRef<[u8]> + Send + Sync>),
+    Pieces(Arc<dyn Pieces>),
+}
+
+/// Bytes held in several pieces, such as a network sample that arrived in fragments.
+pub trait Pieces: Send + Sync + 'static {
+    /// The total length.
+    fn len(&self) -> usize;
+    /// Whether there are no bytes.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Shows each piece, in order.
+    fn for_each(&self, f: &mut dyn FnMut(&[u8]));
+    /// All the bytes in one buffer, joined on the first call.
+    fn joined(&self) -> &[u8];
+    /// The holder itself, so that its transport can recognise it (and send it on unjoined).
+    fn as_any(&self) -> &dyn std::any::Any;
+}
 
 impl Bytes {
     /// Bytes kept by `owner` (for example a shared-memory sample).
     pub fn from_owner(owner: Arc<dyn AsRef<[u8]> + Send + Sync>) -> Self {
-        Self(owner)
+        Self(Held::Whole(owner))
+    }
+
+    /// Bytes held in `pieces`, joined only when read as a slice.
+    pub fn from_pieces(pieces: Arc<dyn Pieces>) -> Self {
+        Self(Held::Pieces(pieces))
+    }
+
+    /// The length (never joins pieces).
+    pub fn len(&self) -> usize {
+        match &self.0 {
+            Held::Whole(w) => (**w).as_ref().len(),
+            Held::Pieces(p) => p.len(),
+        }
+    }
+
+    /// Whether there are no bytes.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Shows the bytes piece by piece, in order, where they lie (never joins pieces).
+    pub fn for_each_piece(&self, f: &mut dyn FnMut(&[u8])) {
+        match &self.0 {
+            Held::Whole(w) => f((**w).as_ref()),
+            Held::Pieces(p) => p.for_each(f),
+        }
+    }
+
+    /// The holder of the pieces, if the bytes are held in pieces.
+    pub fn pieces(&self) -> Option<&Arc<dyn Pieces>> {
+        match &self.0 {
+            Held::Whole(_) => None,
+            Held::Pieces(p) => Some(p),
+        }
     }
 }
 
 impl std::ops::Deref for Bytes {
     type Target = [u8];
     fn deref(&self) -> &[u8] {
-        (*self.0).as_ref()
+        match &self.0 {
+            Held::Whole(w) => (**w).as_ref(),
+            Held::Pieces(p) => p.joined(),
+        }
     }
 }
 
@@ -452,25 +514,25 @@ impl PartialEq for Bytes {
 
 impl From<Vec<u8>> for Bytes {
     fn from(v: Vec<u8>) -> Self {
-        Self(Arc::new(v))
+        Self::from_owner(Arc::new(v))
     }
 }
 
 impl From<&[u8]> for Bytes {
     fn from(v: &[u8]) -> Self {
-        Self(Arc::new(v.to_vec()))
+        Self::from_owner(Arc::new(v.to_vec()))
     }
 }
 
 impl From<Arc<[u8]>> for Bytes {
     fn from(v: Arc<[u8]>) -> Self {
-        Self(Arc::new(v))
+        Self::from_owner(Arc::new(v))
     }
 }
 
 impl From<Box<[u8]>> for Bytes {
     fn from(v: Box<[u8]>) -> Self {
-        Self(Arc::new(v))
+        Self::from_owner(Arc::new(v))
     }
 }
 

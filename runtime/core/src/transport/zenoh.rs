@@ -20,8 +20,9 @@
 //!   a duplicate or older one is discarded; gaps in a queue hub's sequence (lost on the network)
 //!   are counted as drops. A fixed message travels through the hub as zenoh's sample itself
 //!   and is decoded once, by the input that reads it (in place when it is one aligned piece);
-//!   a received blob is copied once out of zenoh's fragments into a buffer recycled from a
-//!   small pool (fresh megabytes would cost more in page faults than the copy). See `hub`.
+//!   a received blob's data stays in zenoh's sample, forwarded as it came, and is joined out of
+//!   its fragments into a buffer recycled from a small pool (fresh megabytes would cost more in
+//!   page faults than the copy) only when read as one slice. See `hub`.
 //! - **Joining**: every publisher declares a queryable `<key>/@pub/<id>` that answers with
 //!   its type (the reply's encoding) and its last value, marked as a *replay*. A new hub
 //!   declares its subscriber, then queries every publisher of its key and waits for the
@@ -48,7 +49,9 @@ use zenoh::qos::{CongestionControl, Priority};
 use zenoh::query::{ConsolidationMode, QueryTarget};
 use zenoh::sample::Sample;
 
-use self::hub::{Arrived, Graveyard, HubReceiver, Intake, MessageHubReceiver, arrive, decode_blob};
+use self::hub::{
+    Arrived, Graveyard, HubReceiver, Intake, MessageHubReceiver, Received, arrive, decode_blob,
+};
 pub use self::hub::{
     GRAVEYARD_DEPTH, RECYCLED_BUFFERS, RECYCLED_MAX_BYTES, RECYCLED_MIN_BYTES, SPARE_BUFFERS,
 };
@@ -452,6 +455,15 @@ struct BlobSender {
 
 /// `format`, a zero byte, then the data (shared, not copied).
 fn blob_payload(blob: &Blob) -> ZBytes {
+    // A blob received from zenoh, unchanged: its sample again, not a copy.
+    if let Some(sample) = blob
+        .data
+        .pieces()
+        .and_then(|p| p.as_any().downcast_ref::<Received>())
+        .and_then(|r| r.sample_for(&blob.format))
+    {
+        return sample;
+    }
     let mut writer = ZBytes::writer();
     let mut head = blob.format.as_bytes().to_vec();
     head.push(0);

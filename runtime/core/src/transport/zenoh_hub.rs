@@ -6,11 +6,12 @@
 //! reference, so fanning it out to the latest slot and to every queue copies nothing more, and
 //! each input reads it in place ([`MessageHubReceiver`]). Read messages go back to the receive
 //! thread through a [`Graveyard`], which frees nothing on an input's (possibly realtime)
-//! thread and recycles the buffers. A blob is copied once out of zenoh's fragments into a
-//! [`RecycledBuffer`].
+//! thread and recycles the buffers. A blob's data stays in zenoh's sample ([`Received`]): it
+//! is forwarded as it came and joined out of its fragments into a [`RecycledBuffer`] only when
+//! read as one slice.
 
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use crossbeam_queue::ArrayQueue;
 use zenoh::bytes::{Encoding, ZBytes};
@@ -19,7 +20,7 @@ use zenoh::sample::{Sample, SampleKind};
 use super::super::inproc::SharedValue;
 use super::super::{InputMode, Receiver, Sender};
 use super::{Attachment, Counters, lock};
-use crate::message::{Blob, Bytes, Message};
+use crate::message::{Blob, Bytes, Message, Pieces};
 
 /// What a hub does with each sample: checks, orders, decodes, feeds the local topic.
 pub(super) struct Intake<T> {
@@ -266,29 +267,93 @@ impl<M: Message> Receiver<M> for MessageHubReceiver<M> {
     }
 }
 
-/// The blob in `payload`, copied once from zenoh's pieces (a large sample arrives in fragments)
-/// into a [`RecycledBuffer`].
+/// The blob in `payload`, its data left where zenoh holds it ([`Received`]); `None` without a
+/// format of at most 256 bytes ended by a zero byte.
 pub(super) fn decode_blob(payload: &ZBytes, _: &Graveyard) -> Option<Blob> {
     let mut format: Vec<u8> = Vec::new();
-    let mut data: Option<Vec<u8>> = None;
     for piece in payload.slices() {
-        match &mut data {
-            Some(d) => d.extend_from_slice(piece),
-            None => match piece.iter().position(|&b| b == 0) {
-                Some(zero) => {
-                    format.extend_from_slice(&piece[..zero]);
-                    let mut d = RecycledBuffer::take(payload.len() - format.len() - 1);
-                    d.extend_from_slice(&piece[zero + 1..]);
-                    data = Some(d);
-                }
-                None if format.len() + piece.len() <= 256 => format.extend_from_slice(piece),
-                None => return None,
-            },
+        match piece.iter().position(|&b| b == 0) {
+            Some(zero) if format.len() + zero <= 256 => {
+                format.extend_from_slice(&piece[..zero]);
+                let skip = format.len() + 1;
+                let format = std::str::from_utf8(&format).ok()?;
+                let data = Received {
+                    payload: payload.clone(),
+                    skip,
+                    joined: OnceLock::new(),
+                };
+                return Some(Blob::new(format, Bytes::from_pieces(Arc::new(data))));
+            }
+            None if format.len() + piece.len() <= 256 => format.extend_from_slice(piece),
+            _ => return None,
         }
     }
-    let format = std::str::from_utf8(&format).ok()?;
-    let data = RecycledBuffer(data?);
-    Some(Blob::new(format, Bytes::from_owner(Arc::new(data))))
+    None
+}
+
+/// The data of a received blob: zenoh's sample, from the byte after the format's zero.
+///
+/// Forwarding the blob on zenoh sends the same sample again, without copying it. Reading it as
+/// one slice joins its pieces, once, into a [`RecycledBuffer`] (a sample in one piece is read
+/// where it lies); the sample is kept too, so a joined blob holds its bytes twice.
+pub(super) struct Received {
+    payload: ZBytes,
+    /// Bytes of the format and its zero.
+    skip: usize,
+    joined: OnceLock<RecycledBuffer>,
+}
+
+impl Received {
+    /// The whole sample (format, zero, data), if the blob still has the format `format`.
+    pub(super) fn sample_for(&self, format: &str) -> Option<ZBytes> {
+        let head = format.len() + 1;
+        let mut matches = head == self.skip;
+        let mut at = 0;
+        for piece in self.payload.slices() {
+            if !matches || at >= format.len() {
+                break;
+            }
+            let take = piece.len().min(format.len() - at);
+            matches = piece[..take] == format.as_bytes()[at..at + take];
+            at += take;
+        }
+        matches.then(|| self.payload.clone())
+    }
+}
+
+impl Pieces for Received {
+    fn len(&self) -> usize {
+        self.payload.len() - self.skip
+    }
+
+    fn for_each(&self, f: &mut dyn FnMut(&[u8])) {
+        let mut skip = self.skip;
+        for piece in self.payload.slices() {
+            if skip >= piece.len() {
+                skip -= piece.len();
+                continue;
+            }
+            f(&piece[skip..]);
+            skip = 0;
+        }
+    }
+
+    fn joined(&self) -> &[u8] {
+        let mut pieces = self.payload.slices();
+        if let (Some(only), None) = (pieces.next(), pieces.next()) {
+            return &only[self.skip..];
+        }
+        let joined = self.joined.get_or_init(|| {
+            let mut data = RecycledBuffer::take(self.len());
+            self.for_each(&mut |piece| data.extend_from_slice(piece));
+            RecycledBuffer(data)
+        });
+        &joined.0
+    }
+
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
 }
 
 /// The data of a received blob, whose allocation goes back to a small process-wide pool when

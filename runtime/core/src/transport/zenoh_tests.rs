@@ -167,28 +167,62 @@ fn a_restarted_publisher_is_followed() {
 }
 
 #[test]
-fn a_received_blob_lands_in_a_recycled_buffer() {
+fn a_received_blob_is_joined_once_into_a_recycled_buffer() {
     // A size no other test uses, so that the pooled buffer is this test's own.
     let len = (3 << 20) + 4099;
+    // In pieces, as a fragmented sample arrives.
     let payload = |fill: u8| {
-        let mut bytes = b"test/bytes\0".to_vec();
-        bytes.extend(std::iter::repeat_n(fill, len));
-        ZBytes::from(bytes)
+        let mut writer = ZBytes::writer();
+        writer.append(ZBytes::from(b"test/bytes\0".to_vec()));
+        writer.append(ZBytes::from(vec![fill; 1000]));
+        writer.append(ZBytes::from(vec![fill; len - 1000]));
+        writer.finish()
     };
-    let first = decode_blob(&payload(1), &Graveyard::default()).expect("a blob");
+    let graveyard = Graveyard::default();
+    let first = decode_blob(&payload(1), &graveyard).expect("a blob");
     assert_eq!(&*first.format, "test/bytes");
-    assert!(first.data.len() == len && first.data.iter().all(|&b| b == 1));
+    assert_eq!(first.data.len(), len);
+    let mut pieces = Vec::new();
+    first.data.for_each_piece(&mut |p| pieces.push(p.len()));
+    assert_eq!(pieces, [1000, len - 1000], "not shown where it lies");
+    assert!(first.data.iter().all(|&b| b == 1));
     let address = first.data.as_ptr();
+    assert_eq!(first.data.as_ptr(), address, "joined twice");
     drop(first);
-    let second = decode_blob(&payload(2), &Graveyard::default()).expect("a blob");
+    let second = decode_blob(&payload(2), &graveyard).expect("a blob");
     assert!(second.data.len() == len && second.data.iter().all(|&b| b == 2));
     assert_eq!(second.data.as_ptr(), address, "the buffer was not reused");
     // Blobs too large for the pool are still whole.
     let big = RECYCLED_MAX_BYTES + 1;
-    let mut bytes = b"x\0".to_vec();
-    bytes.resize(2 + big, 7);
-    let blob = decode_blob(&ZBytes::from(bytes), &Graveyard::default()).expect("a large blob");
+    let mut writer = ZBytes::writer();
+    writer.append(ZBytes::from(b"x\0".to_vec()));
+    writer.append(ZBytes::from(vec![7u8; 10]));
+    writer.append(ZBytes::from(vec![7u8; big - 10]));
+    let blob = decode_blob(&writer.finish(), &graveyard).expect("a large blob");
     assert!(blob.data.len() == big && blob.data.iter().all(|&b| b == 7));
+}
+
+#[test]
+fn a_received_blob_is_read_in_place_and_forwarded_as_it_came() {
+    let graveyard = Graveyard::default();
+    let mut bytes = b"weights\0".to_vec();
+    bytes.extend(0..200u8);
+    let sample = ZBytes::from(bytes);
+    let at = sample.slices().next().expect("a piece").as_ptr();
+    let blob = decode_blob(&sample, &graveyard).expect("a blob");
+    // One piece: read where it lies, after the format.
+    assert_eq!(blob.data.as_ptr(), at.wrapping_add(8));
+    assert_eq!(blob.data[..], (0..200u8).collect::<Vec<_>>()[..]);
+    // Sent on unchanged: the same sample, not a copy.
+    let again = blob_payload(&blob);
+    assert_eq!(again.slices().next().expect("a piece").as_ptr(), at);
+    // With another format it is a new sample with the same data.
+    let renamed = Blob::new("other", blob.data.clone());
+    let other = decode_blob(&blob_payload(&renamed), &graveyard).expect("a blob");
+    assert_eq!((&*other.format, &other.data[..]), ("other", &blob.data[..]));
+    // Garbage is refused: no zero byte within 256 bytes.
+    assert!(decode_blob(&ZBytes::from(vec![b'a'; 300]), &graveyard).is_none());
+    assert!(decode_blob(&ZBytes::from(vec![0xff, 0xfe, 0]), &graveyard).is_none());
 }
 
 crate::message! {
