@@ -66,6 +66,7 @@ connections:
   - camera.observation -> trainer.observation
   - camera.observation -> study.observation
   - ekf.belief -> tracker.belief
+  - ekf.belief -> policy.belief
   - tracker.request -> planner.request
   - planner.plan -> tracker.plan
   - tracker.command -> llc.teacher

@@ -1,7 +1,10 @@
 //! The policy actor: runs the active GRU model on the regressor of the last `l` errors.
 //!
 //! It holds every model of the study (CDL, MDL, MDL with other regressor lengths) and runs the
-//! one the episode setup names. When the camera loses the blob it commands a stop rather than
+//! one the episode setup names. When the camera loses the blob, the EKF's belief of this very
+//! step (its prediction from the arm's dead-reckoned motion) stands in for the measurement, as
+//! it does for the BSP teacher, which plans on the belief; without a belief of this step (no
+//! `belief` link, or the blob not seen yet this episode) the policy commands a stop rather than
 //! act on an old error. Weights arrive as safetensors blobs; each offer is checked
 //! (model name and architecture in the metadata, tensor names, shapes, dtypes, finite values)
 //! before it replaces anything — a refused offer is counted and logged, and the model keeps its
@@ -15,7 +18,7 @@
 use std::time::Instant;
 
 use runtime_core::exec::realtime::in_realtime_tick;
-use runtime_core::message::{Command, CommandMode};
+use runtime_core::message::{Belief, Command, CommandMode};
 use runtime_core::swap::{Acted, HotSwap, ModelSlot, SwapConfig, SwapEvent};
 use runtime_core::{
     Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
@@ -81,6 +84,7 @@ pub struct Policy {
     slots: Vec<Slot>,
     models: HotSwap<GruInference>,
     observation: Input<BlobObservation>,
+    belief: Input<Belief>,
     setup: Input<EpisodeSetup>,
     command: Output<Command>,
     status: Output<ModelStatus>,
@@ -99,10 +103,27 @@ impl Policy {
     }
 }
 
+/// The error `obs` gives: measured when the blob is in view, else the EKF's `belief` when it is
+/// of this observation (stamped no earlier) and finite; `None`: blind.
+fn error_now(belief: &mut Input<Belief>, obs: &BlobObservation) -> Option<[f64; 3]> {
+    if obs.visible == 1 && obs.r.iter().all(|v| v.is_finite()) {
+        return Some(error_of(&obs.r));
+    }
+    let b = belief.latest()?;
+    let mean = [b.mean[0], b.mean[1], b.mean[2]];
+    let current = b.dim == 3 && b.header.stamp_ns >= obs.header.stamp_ns;
+    (current && mean.iter().all(|v| v.is_finite())).then_some(mean)
+}
+
 impl Actor for Policy {
     type Params = PolicyParams;
     const PORTS: &'static [PortSpec] = &[
         PortSpec::latest::<BlobObservation>("observation", "camera measurements").optional(),
+        PortSpec::latest::<Belief>(
+            "belief",
+            "the EKF's belief of e, used while the blob is out of view (none: stop instead)",
+        )
+        .optional(),
         PortSpec::latest::<EpisodeSetup>(
             "setup",
             "which model drives (none: the policy only takes weights)",
@@ -154,6 +175,7 @@ impl Actor for Policy {
             slots,
             models,
             observation: ports.input("observation")?,
+            belief: ports.input("belief")?,
             setup: ports.input("setup")?,
             command: ports.output("command")?,
             status: ports.output("status")?,
@@ -195,13 +217,12 @@ impl Actor for Policy {
             OutputKind::Cartesian => CommandMode::Cartesian,
             OutputKind::Motor => CommandMode::Velocity,
         };
-        if !(obs.visible == 1 && obs.r.iter().all(|v| v.is_finite())) {
+        let Some(e) = error_now(&mut self.belief, &obs) else {
             // Blind: stop rather than act on an old error.
             self.command
                 .publish(Command::new(mode, &[0.0; MOTORS][..dims]))?;
             return Ok(());
-        }
-        let e = error_of(&obs.r);
+        };
         let l = slot.spec.regressor;
         if slot.regressor.is_empty() {
             slot.regressor.resize(l, e);
@@ -239,6 +260,7 @@ impl Actor for Policy {
             s.regressor.clear();
         }
         self.observation.clear();
+        self.belief.clear();
     }
 }
 
@@ -335,5 +357,109 @@ mod tests {
         );
         assert_eq!(offer(b"not a model at all".to_vec()), (1, 5), "garbage");
         assert_eq!(offer(good(2)), (2, 5), "a good newer version is taken");
+    }
+
+    #[test]
+    fn out_of_view_the_belief_of_the_same_step_stands_in_else_it_stops() {
+        let spec = ModelSpec {
+            name: "cdl".into(),
+            layers: 1,
+            hidden: 4,
+            regressor: 3,
+            output: OutputKind::Cartesian,
+        };
+        let (t, clock) = (InProcess::new(), Clock::sim());
+        let key = |a: &str, p: &str| TopicKey::new("t", a, p);
+        let inputs = [
+            ("weights", key("trainer", "weights")),
+            ("setup", key("study", "setup")),
+            ("observation", key("camera", "observation")),
+            ("belief", key("ekf", "belief")),
+        ];
+        let mut ports = Ports::for_test(
+            "t",
+            "policy",
+            Policy::PORTS,
+            &inputs,
+            t.clone(),
+            clock.clone(),
+        );
+        let params = PolicyParams {
+            models: vec![spec.clone()],
+            swap: SwapConfig::default(),
+        };
+        let mut policy = Policy::build(params, &mut ports).expect("build");
+        let mut offers = t.blob_publisher(&key("trainer", "weights")).expect("pub");
+        let mut setups = t
+            .publisher::<EpisodeSetup>(&key("study", "setup"))
+            .expect("pub");
+        let mut observations = t
+            .publisher::<BlobObservation>(&key("camera", "observation"))
+            .expect("pub");
+        let mut beliefs = t.publisher::<Belief>(&key("ekf", "belief")).expect("pub");
+        let mut commands = t
+            .subscriber::<Command>(&key("policy", "command"), InputMode::Queue(4), None)
+            .expect("sub");
+        let mut ctx = Context::new("policy", 1, clock, None, Arc::new(RunControl::default()));
+        policy.start(&mut ctx).expect("start");
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let net = CandleGru::new(&spec, &mut rng, &Normalisation::identity(3)).expect("net");
+        let bytes = net.weights(1).expect("w").to_safetensors(&spec).expect("b");
+        offers
+            .send(&Blob::new("safetensors", bytes))
+            .expect("offer");
+        let setup = EpisodeSetup {
+            phase: Phase::Evaluate as u64,
+            controller: 1,
+            ..Default::default()
+        };
+        setups.send(&setup).expect("setup");
+        let e = [0.05, -0.04, 0.07];
+        // One step of an episode: the observation (stamped 1000 ns), perhaps a belief.
+        let mut step = |visible: bool, belief: Option<u64>| {
+            policy.reset(&mut ctx);
+            let mut obs = BlobObservation {
+                r: error_at(e, visible),
+                visible: u64::from(visible),
+                visible_fraction: if visible { 1.0 } else { 0.0 },
+                ..Default::default()
+            };
+            obs.header.stamp_ns = 1000;
+            observations.send(&obs).expect("obs");
+            if let Some(stamp) = belief {
+                let mut b = Belief {
+                    dim: 3,
+                    ..Default::default()
+                };
+                b.mean[..3].copy_from_slice(&e);
+                b.header.stamp_ns = stamp;
+                beliefs.send(&b).expect("belief");
+            }
+            policy.tick(&mut ctx).expect("tick");
+            let c = commands.try_recv().expect("a command every step");
+            [c.values[0], c.values[1], c.values[2]]
+        };
+        let measured = step(true, None);
+        assert!(measured.iter().any(|&v| v != 0.0), "the model acts");
+        assert_eq!(
+            step(false, Some(1000)),
+            measured,
+            "the belief of this step stands in"
+        );
+        assert_eq!(
+            step(false, Some(999)),
+            [0.0; 3],
+            "an older belief is not used"
+        );
+        assert_eq!(step(false, None), [0.0; 3], "no belief: stop");
+    }
+
+    /// The camera's `r` for error `e` in view; NaN out of view.
+    fn error_at(e: [f64; 3], visible: bool) -> [f64; 3] {
+        if visible {
+            [e[0], e[1], e[2] + crate::h2arm::task::TARGET_DEPTH]
+        } else {
+            [f64::NAN; 3]
+        }
     }
 }

@@ -11,6 +11,9 @@
 //! `Σ over models of samples × epochs × cost_per_sample_us`; the weights are deterministic too (seeded
 //! initialisation and shuffling).
 //!
+//! **Saved models.** With `load_models` the trainer publishes the weights a run saved instead
+//! of training them, so the evaluation can be rerun alone.
+//!
 //! **Datasets.** With `save_dataset` the kept trajectories are written to a file before training;
 //! with `load_dataset` the trainer starts with a file's trajectories, and a study with
 //! `collect.from_dataset` trains on them straight away (`topology/h2arm_mdl_from_dataset.yaml`).
@@ -65,6 +68,10 @@ pub struct TrainerParams {
     /// `collect.from_dataset` it trains on them without collecting.
     #[serde(default)]
     pub load_dataset: Option<PathBuf>,
+    /// Publish the weights a run saved here (`<dir>/<model>.safetensors`, as `out_dir` writes
+    /// them) instead of training: re-evaluates saved models without their training time.
+    #[serde(default)]
+    pub load_models: Option<PathBuf>,
 }
 
 fn default_cost() -> f64 {
@@ -183,6 +190,9 @@ impl Trainer {
                 Err(e) => tracing::warn!("could not save {}: {e}", path.display()),
             }
         }
+        if let Some(dir) = self.p.load_models.clone() {
+            return self.publish_saved(&dir);
+        }
         let samples: usize = self.trajectories.iter().map(Vec::len).sum();
         tracing::info!(
             trajectories = self.trajectories.len(),
@@ -235,6 +245,19 @@ impl Trainer {
             self.weights.publish(Blob::new("safetensors", bytes))?;
         }
         self.busy = Duration::from_secs_f64(micros * 1e-6);
+        Ok(())
+    }
+
+    /// Publishes each model's saved weights from `dir`; a file that is missing or unreadable
+    /// fails the trainer with its path (the policy checks what it receives, as for trained ones).
+    fn publish_saved(&mut self, dir: &std::path::Path) -> Result<(), ActorError> {
+        for spec in &self.p.models {
+            let path = dir.join(format!("{}.safetensors", spec.name));
+            let bytes = std::fs::read(&path)
+                .map_err(|e| ActorError::failed(format!("load_models: {}: {e}", path.display())))?;
+            tracing::info!(model = %spec.name, "publishing the saved weights {}", path.display());
+            self.weights.publish(Blob::new("safetensors", bytes))?;
+        }
         Ok(())
     }
 }
