@@ -328,3 +328,80 @@ impl Actor for Trainer {
         Some(self.busy)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::h2arm::gru::OutputKind;
+    use runtime_core::actor::RunControl;
+    use runtime_core::transport::inproc::InProcess;
+    use runtime_core::transport::{InputMode, TopicKey, Transport};
+    use runtime_core::{Clock, Context};
+    use std::sync::Arc;
+
+    #[test]
+    fn saved_models_are_published_instead_of_trained_and_a_missing_one_is_named() {
+        let dir = std::env::temp_dir().join(format!("rt-load-models-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        std::fs::write(dir.join("cdl.safetensors"), b"saved cdl").expect("write");
+        let spec = |name: &str| ModelSpec {
+            name: name.into(),
+            layers: 1,
+            hidden: 4,
+            regressor: 3,
+            output: OutputKind::Cartesian,
+        };
+        let run = |models: Vec<ModelSpec>| {
+            let (t, clock) = (InProcess::new(), Clock::sim());
+            let key = |a: &str, p: &str| TopicKey::new("t", a, p);
+            let inputs = [("setup", key("study", "setup"))];
+            let mut ports = Ports::for_test(
+                "t",
+                "trainer",
+                Trainer::PORTS,
+                &inputs,
+                t.clone(),
+                clock.clone(),
+            );
+            let params = TrainerParams {
+                models,
+                training: TrainConfig::default(),
+                epochs: BTreeMap::new(),
+                learning_rates: BTreeMap::new(),
+                out_dir: None,
+                cost_per_sample_us: default_cost(),
+                signing_key: None,
+                save_dataset: None,
+                load_dataset: None,
+                load_models: Some(dir.clone()),
+            };
+            params.validate().expect("valid");
+            let mut trainer = Trainer::build(params, &mut ports).expect("build");
+            let mut setups = t
+                .publisher::<EpisodeSetup>(&key("study", "setup"))
+                .expect("pub");
+            let mut weights = t
+                .blob_subscriber(&key("trainer", "weights"), InputMode::Queue(4), None)
+                .expect("sub");
+            let setup = EpisodeSetup {
+                phase: Phase::Train as u64,
+                train_request: 1,
+                ..Default::default()
+            };
+            setups.send(&setup).expect("setup");
+            let mut ctx = Context::new("trainer", 1, clock, None, Arc::new(RunControl::default()));
+            let ticked = trainer.tick(&mut ctx).map_err(|e| e.to_string());
+            let got: Vec<Vec<u8>> = std::iter::from_fn(|| weights.try_recv())
+                .map(|b| b.data.to_vec())
+                .collect();
+            (ticked, got)
+        };
+        let (ticked, got) = run(vec![spec("cdl")]);
+        assert!(ticked.is_ok(), "{ticked:?}");
+        assert_eq!(got, vec![b"saved cdl".to_vec()]);
+        let (ticked, _) = run(vec![spec("cdl"), spec("mdl")]);
+        let why = ticked.expect_err("a missing file fails");
+        assert!(why.contains("mdl.safetensors"), "{why}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
