@@ -6,7 +6,7 @@
 //! (the node holds its replies back until greeted, so none is lost before the coordinator
 //! listens). Each side watches the other's liveliness token (`rt/<topology>/@coordinator`,
 //! `rt/<topology>/@node/<node>`), so a host that goes away ends the run with an error instead
-//! of a wait without end.
+//! of a wait without end; one whose link only flaps (back within [`COME_BACK_WITHIN`]) does not.
 
 use std::io::{Read, Write};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -22,6 +22,9 @@ use super::lockstep::{LockstepError, NodeLink};
 
 /// How often the coordinator greets a remote node that has not answered.
 pub const HELLO_EVERY: Duration = Duration::from_millis(500);
+/// How long the coordinator waits for a remote node whose host went away to come back (a
+/// link that flaps) before it ends the run.
+pub const COME_BACK_WITHIN: Duration = Duration::from_secs(10);
 
 fn keys(topology: &str, node: &str) -> (String, String) {
     let base = format!("rt/{topology}/@lockstep/{node}");
@@ -165,6 +168,10 @@ pub struct RemoteNode {
     _replies: zenoh::pubsub::Subscriber<()>,
     _watch: zenoh::pubsub::Subscriber<()>,
     lines: Receiver<Line>,
+    /// Whether the node's liveliness token is there now.
+    present: Arc<AtomicBool>,
+    /// How long a departed node may take to come back ([`COME_BACK_WITHIN`]).
+    grace: Duration,
     ready: bool,
 }
 
@@ -184,15 +191,21 @@ impl RemoteNode {
             .wait()
             .map_err(zerr)?;
         let seen = AtomicBool::new(false);
+        let present = Arc::new(AtomicBool::new(false));
+        let here = Arc::clone(&present);
         let watch = session
             .liveliness()
             .declare_subscriber(format!("rt/{topology}/@node/{node}"))
             // With history, a node whose token was declared before this watch still counts as
-            // seen, so its departure ends the run instead of leaving a reply awaited forever.
+            // seen, so its departure is noticed (and ends the run unless it comes back).
             .history(true)
             .callback(move |s| match s.kind() {
-                SampleKind::Put => seen.store(true, Ordering::Relaxed),
+                SampleKind::Put => {
+                    seen.store(true, Ordering::Relaxed);
+                    here.store(true, Ordering::Release);
+                }
                 SampleKind::Delete if seen.load(Ordering::Relaxed) => {
+                    here.store(false, Ordering::Release);
                     let _ = tx.send(None);
                 }
                 SampleKind::Delete => {}
@@ -210,8 +223,27 @@ impl RemoteNode {
             _replies: replies,
             _watch: watch,
             lines,
+            present,
+            grace: COME_BACK_WITHIN,
             ready: false,
         })
+    }
+
+    /// After the node's host went away: whether it is back within [`COME_BACK_WITHIN`].
+    fn came_back(&self) -> bool {
+        let deadline = std::time::Instant::now() + self.grace;
+        while std::time::Instant::now() < deadline {
+            if self.present.load(Ordering::Acquire) {
+                tracing::warn!(
+                    "remote node `{}` is back after its link dropped; the run goes on (a message \
+                     sent while it was away would be lost, and the run would then wait)",
+                    self.name
+                );
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        false
     }
 
     /// Greets the node until it answers `@ready` or `timeout` passes.
@@ -228,8 +260,9 @@ impl RemoteNode {
             self.send("@hello")?;
             match self.lines.recv_timeout(HELLO_EVERY) {
                 Ok(Some(line)) if line == "@ready" => self.ready = true,
-                Ok(Some(_)) | Err(RecvTimeoutError::Timeout) => {}
-                Ok(None) | Err(RecvTimeoutError::Disconnected) => {
+                // A departure before it answered: keep greeting until the deadline.
+                Ok(Some(_) | None) | Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => {
                     return Err(LockstepError::HungUp(format!("node `{}`", self.name)));
                 }
             }
@@ -251,12 +284,66 @@ impl NodeLink for RemoteNode {
     }
 
     fn recv(&mut self) -> Result<String, LockstepError> {
-        match self.lines.recv() {
-            Ok(Some(line)) => Ok(line),
-            Ok(None) | Err(_) => Err(LockstepError::HungUp(format!(
-                "node `{}` (its host went away)",
-                self.name
-            ))),
+        loop {
+            match self.lines.recv() {
+                Ok(Some(line)) => return Ok(line),
+                Ok(None) if self.came_back() => {}
+                Ok(None) | Err(_) => {
+                    return Err(LockstepError::HungUp(format!(
+                        "node `{}` (its host went away and did not come back within {:.1} s)",
+                        self.name,
+                        self.grace.as_secs_f64()
+                    )));
+                }
+            }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::transport::zenoh::tests::session_pair;
+
+    fn wait_for(what: &str, f: impl Fn() -> bool) {
+        let deadline = std::time::Instant::now() + Duration::from_secs(10);
+        while !f() {
+            assert!(std::time::Instant::now() < deadline, "never: {what}");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    #[test]
+    fn a_node_whose_link_flaps_is_waited_for_and_one_that_stays_away_ends_the_run() {
+        let (coordinator, host) = session_pair();
+        let mut node = RemoteNode::open(&coordinator, "flap", "n").expect("open");
+        node.grace = Duration::from_millis(500);
+        let token = |s: &zenoh::Session| {
+            s.liveliness()
+                .declare_token("rt/flap/@node/n")
+                .wait()
+                .expect("token")
+        };
+        let replies = host
+            .declare_publisher("rt/flap/@lockstep/n/reply")
+            .wait()
+            .expect("replies");
+        let first = token(&host);
+        wait_for("the node is seen", || node.present.load(Ordering::Acquire));
+        // The link flaps: the token goes and comes back, then the node answers.
+        drop(first);
+        wait_for("the departure is seen", || {
+            !node.present.load(Ordering::Acquire)
+        });
+        let second = token(&host);
+        wait_for("the return is seen", || {
+            node.present.load(Ordering::Acquire)
+        });
+        replies.put("@done 1").wait().expect("reply");
+        assert_eq!(node.recv().expect("the run goes on"), "@done 1");
+        // Gone for good: the run ends with an error naming the node.
+        drop(second);
+        let err = node.recv().expect_err("the node stayed away");
+        assert!(err.to_string().contains("node `n`"), "{err}");
     }
 }

@@ -548,4 +548,4 @@ mod sync;
 
 #[cfg(test)]
 #[path = "zenoh_tests.rs"]
-mod tests;
+pub(crate) mod tests;
