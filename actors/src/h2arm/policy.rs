@@ -276,8 +276,13 @@ mod tests {
     use runtime_core::{Clock, Context};
     use std::sync::Arc;
 
-    #[test]
-    fn bad_offers_are_refused_and_the_loaded_model_kept() {
+    fn key(actor: &str, port: &str) -> TopicKey {
+        TopicKey::new("t", actor, port)
+    }
+
+    /// A one-model CDL policy (a 1 × 4 GRU) on `t`, with the inputs named linked to the
+    /// study's topics (`weights` from the trainer, `setup`, `observation`, `belief`).
+    fn small_policy(t: &InProcess, clock: &Clock, inputs: &[&str]) -> (ModelSpec, Policy) {
         let spec = ModelSpec {
             name: "cdl".into(),
             layers: 1,
@@ -285,29 +290,34 @@ mod tests {
             regressor: 3,
             output: OutputKind::Cartesian,
         };
-        let (t, clock) = (InProcess::new(), Clock::sim());
-        let key = |a: &str, p: &str| TopicKey::new("t", a, p);
-        let inputs = [
-            ("weights", key("trainer", "weights")),
-            ("setup", key("study", "setup")),
-            ("observation", key("camera", "observation")),
-        ];
+        let from = |input: &str| match input {
+            "weights" => key("trainer", "weights"),
+            "setup" => key("study", "setup"),
+            "observation" => key("camera", "observation"),
+            "belief" => key("ekf", "belief"),
+            other => panic!("no input {other}"),
+        };
+        let links: Vec<(&str, TopicKey)> = inputs.iter().map(|&i| (i, from(i))).collect();
         let mut ports = Ports::for_test(
             "t",
             "policy",
             Policy::PORTS,
-            &inputs,
+            &links,
             t.clone(),
             clock.clone(),
         );
-        let mut policy = Policy::build(
-            PolicyParams {
-                models: vec![spec.clone()],
-                swap: SwapConfig::default(),
-            },
-            &mut ports,
-        )
-        .expect("build");
+        let params = PolicyParams {
+            models: vec![spec.clone()],
+            swap: SwapConfig::default(),
+        };
+        let policy = Policy::build(params, &mut ports).expect("build");
+        (spec, policy)
+    }
+
+    #[test]
+    fn bad_offers_are_refused_and_the_loaded_model_kept() {
+        let (t, clock) = (InProcess::new(), Clock::sim());
+        let (spec, mut policy) = small_policy(&t, &clock, &["weights", "setup", "observation"]);
         let mut offers = t.blob_publisher(&key("trainer", "weights")).expect("pub");
         let mut status = t
             .subscriber::<ModelStatus>(&key("policy", "status"), InputMode::Latest, None)
@@ -361,34 +371,9 @@ mod tests {
 
     #[test]
     fn out_of_view_the_belief_of_the_same_step_stands_in_else_it_stops() {
-        let spec = ModelSpec {
-            name: "cdl".into(),
-            layers: 1,
-            hidden: 4,
-            regressor: 3,
-            output: OutputKind::Cartesian,
-        };
         let (t, clock) = (InProcess::new(), Clock::sim());
-        let key = |a: &str, p: &str| TopicKey::new("t", a, p);
-        let inputs = [
-            ("weights", key("trainer", "weights")),
-            ("setup", key("study", "setup")),
-            ("observation", key("camera", "observation")),
-            ("belief", key("ekf", "belief")),
-        ];
-        let mut ports = Ports::for_test(
-            "t",
-            "policy",
-            Policy::PORTS,
-            &inputs,
-            t.clone(),
-            clock.clone(),
-        );
-        let params = PolicyParams {
-            models: vec![spec.clone()],
-            swap: SwapConfig::default(),
-        };
-        let mut policy = Policy::build(params, &mut ports).expect("build");
+        let inputs = ["weights", "setup", "observation", "belief"];
+        let (spec, mut policy) = small_policy(&t, &clock, &inputs);
         let mut offers = t.blob_publisher(&key("trainer", "weights")).expect("pub");
         let mut setups = t
             .publisher::<EpisodeSetup>(&key("study", "setup"))

@@ -118,6 +118,14 @@ pub trait Sender<M>: Send {
 }
 
 /// The subscribing end of a topic.
+/// [`Receiver::try_recv`] for a receiver that reads in place: the message `try_recv_with`
+/// shows, copied out.
+pub(crate) fn copied_out<M: Copy>(rx: &mut (impl Receiver<M> + ?Sized)) -> Option<M> {
+    let mut got = None;
+    rx.try_recv_with(&mut |m| got = Some(*m));
+    got
+}
+
 pub trait Receiver<M>: Send {
     /// The next message under the input's mode (see the module docs), if any.
     fn try_recv(&mut self) -> Option<M>;

@@ -124,9 +124,7 @@ pub(super) struct MessageReceiver<M: Message> {
 
 impl<M: Message> Receiver<M> for MessageReceiver<M> {
     fn try_recv(&mut self) -> Option<M> {
-        let mut got = None;
-        self.try_recv_with(&mut |m| got = Some(*m));
-        got
+        crate::transport::copied_out(self)
     }
 
     fn try_recv_with(&mut self, f: &mut dyn FnMut(&M)) -> bool {

@@ -236,9 +236,7 @@ impl<M: Message> MessageHubReceiver<M> {
 
 impl<M: Message> Receiver<M> for MessageHubReceiver<M> {
     fn try_recv(&mut self) -> Option<M> {
-        let mut out = None;
-        self.try_recv_with(&mut |m| out = Some(*m));
-        out
+        crate::transport::copied_out(self)
     }
 
     fn try_recv_with(&mut self, f: &mut dyn FnMut(&M)) -> bool {
@@ -275,14 +273,17 @@ pub(super) fn decode_blob(payload: &ZBytes, _: &Graveyard) -> Option<Blob> {
         match piece.iter().position(|&b| b == 0) {
             Some(zero) if format.len() + zero <= 256 => {
                 format.extend_from_slice(&piece[..zero]);
-                let skip = format.len() + 1;
-                let format = std::str::from_utf8(&format).ok()?;
+                let format: Arc<str> = std::str::from_utf8(&format).ok()?.into();
                 let data = Received {
                     payload: payload.clone(),
-                    skip,
+                    format: Arc::clone(&format),
                     joined: OnceLock::new(),
                 };
-                return Some(Blob::new(format, Bytes::from_pieces(Arc::new(data))));
+                return Some(Blob {
+                    header: Default::default(),
+                    format,
+                    data: Bytes::from_pieces(Arc::new(data)),
+                });
             }
             None if format.len() + piece.len() <= 256 => format.extend_from_slice(piece),
             _ => return None,
@@ -298,36 +299,30 @@ pub(super) fn decode_blob(payload: &ZBytes, _: &Graveyard) -> Option<Blob> {
 /// where it lies); the sample is kept too, so a joined blob holds its bytes twice.
 pub(super) struct Received {
     payload: ZBytes,
-    /// Bytes of the format and its zero.
-    skip: usize,
+    /// The format the sample carries, before its zero byte.
+    format: Arc<str>,
     joined: OnceLock<RecycledBuffer>,
 }
 
 impl Received {
     /// The whole sample (format, zero, data), if the blob still has the format `format`.
     pub(super) fn sample_for(&self, format: &str) -> Option<ZBytes> {
-        let head = format.len() + 1;
-        let mut matches = head == self.skip;
-        let mut at = 0;
-        for piece in self.payload.slices() {
-            if !matches || at >= format.len() {
-                break;
-            }
-            let take = piece.len().min(format.len() - at);
-            matches = piece[..take] == format.as_bytes()[at..at + take];
-            at += take;
-        }
-        matches.then(|| self.payload.clone())
+        (*self.format == *format).then(|| self.payload.clone())
+    }
+
+    /// Bytes of the format and its zero, before the data.
+    fn skip(&self) -> usize {
+        self.format.len() + 1
     }
 }
 
 impl Pieces for Received {
     fn len(&self) -> usize {
-        self.payload.len() - self.skip
+        self.payload.len() - self.skip()
     }
 
     fn for_each(&self, f: &mut dyn FnMut(&[u8])) {
-        let mut skip = self.skip;
+        let mut skip = self.skip();
         for piece in self.payload.slices() {
             if skip >= piece.len() {
                 skip -= piece.len();
@@ -341,7 +336,7 @@ impl Pieces for Received {
     fn joined(&self) -> &[u8] {
         let mut pieces = self.payload.slices();
         if let (Some(only), None) = (pieces.next(), pieces.next()) {
-            return &only[self.skip..];
+            return &only[self.skip()..];
         }
         let joined = self.joined.get_or_init(|| {
             let mut data = RecycledBuffer::take(self.len());
