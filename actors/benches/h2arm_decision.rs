@@ -1,5 +1,7 @@
 //! The controller's decision time: a BSP plan against one forward pass of the GRU policies,
-//! measured in the same run on the same machine.
+//! measured in the same run on the same machine. The GRUs are timed twice: on the whole window,
+//! and as the policy runs them, on a window whose first `l − 1` steps were prepared after the
+//! previous action (each decision timed alone, the next window prepared untimed between them).
 //!
 //! Run: `cargo bench -p actors --bench h2arm_decision`
 
@@ -64,7 +66,22 @@ fn main() {
             || engine.forward(black_box(&errors), &mut out),
             if layers > 2 { 200 } else { 20_000 },
         );
-        rows.push((name, t));
+        // As the policy ticks: decide (timed), then prepare the next window (not timed).
+        let mut window = errors.to_vec();
+        let mut decisions = Vec::new();
+        for i in 0..if layers > 2 { 220 } else { 2_020 } {
+            let t0 = Instant::now();
+            engine.forward(black_box(&window), &mut out);
+            if i >= 20 {
+                decisions.push(t0.elapsed().as_secs_f64());
+            }
+            engine.prepare_next(&window[1..]);
+            let last = window[2];
+            window.rotate_left(1);
+            window[2] = [last[0] * 0.97, last[1] * 0.97, last[2] * 0.98];
+        }
+        let prepared = decisions.iter().sum::<f64>() / decisions.len() as f64;
+        rows.push((name, t, prepared));
     }
     println!("| controller decision | time per step | BSP plan / this |");
     println!("|---|---:|---:|");
@@ -73,11 +90,16 @@ fn main() {
         cfg.horizon,
         bsp_plan * 1e3
     );
-    for (name, t) in rows {
+    for (name, t, prepared) in rows {
         println!(
-            "| GRU {name} forward (l = 3) | {:.1} µs | {:.2}× |",
+            "| GRU {name} forward (l = 3), whole window | {:.1} µs | {:.2}× |",
             t * 1e6,
             bsp_plan / t
+        );
+        println!(
+            "| GRU {name} forward (l = 3), window prepared | {:.1} µs | {:.2}× |",
+            prepared * 1e6,
+            bsp_plan / prepared
         );
     }
 }

@@ -10,7 +10,9 @@
 //! before it replaces anything — a refused offer is counted and logged, and the model keeps its
 //! previous weights. The versions in use are published on `status`.
 //!
-//! The forward pass is [`GruInference`]: no allocation in the tick. Weights arrive through the
+//! The forward pass is [`GruInference`]: no allocation in the tick. After the action is sent,
+//! the tick computes the next window's first `l − 1` steps, which it already knows, so that the
+//! next decision — from the new observation to the action — runs only the last step. Weights arrive through the
 //! runtime's hot swap ([`runtime_core::swap`]): checked and built off the realtime thread, swapped
 //! in at a tick boundary with one atomic operation, rolled back when an action is not finite or
 //! out of bounds; each step is published on `swaps`.
@@ -250,6 +252,11 @@ impl Actor for Policy {
             )),
             Acted::Fresh | Acted::RolledBack => {
                 self.command.publish(Command::new(mode, &out[..dims]))?;
+                // The action is out: now the next window's first l − 1 steps, so that the next
+                // decision has only its last step left (the same output bits).
+                if let Some(engine) = self.models.model(index) {
+                    engine.prepare_next(&slot.regressor[1..]);
+                }
                 Ok(())
             }
         }

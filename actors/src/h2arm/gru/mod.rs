@@ -3,8 +3,8 @@
 //!
 //! Two implementations of the same function:
 //! - [`CandleGru`]: candle tensors and autograd, for training (behavioural cloning);
-//! - [`GruInference`]: plain `f32` loops over preallocated buffers, for the policy's tick —
-//!   no allocation after loading.
+//! - [`GruInference`] (`inference.rs`): plain `f32` loops over preallocated buffers, for the
+//!   policy's tick — no allocation after loading.
 //!
 //! Both read and write the same safetensors with PyTorch's names for `torch.nn.GRU` and
 //! `torch.nn.Linear` (`gru.weight_ih_l{k}`, `gru.weight_hh_l{k}`, `gru.bias_ih_l{k}`,
@@ -19,6 +19,10 @@ use candle_core::{DType, Device, Tensor, Var};
 use rand::RngExt;
 
 use super::kinematics::MOTORS;
+
+mod inference;
+
+pub use inference::GruInference;
 
 /// What the network outputs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, schemars::JsonSchema)]
@@ -392,188 +396,6 @@ impl CandleGru {
     }
 }
 
-struct Layer {
-    input: usize,
-    w_ih: Vec<f32>,
-    w_hh: Vec<f32>,
-    b_ih: Vec<f32>,
-    b_hh: Vec<f32>,
-}
-
-/// Allocation-free inference over loaded [`Weights`].
-pub struct GruInference {
-    spec: ModelSpec,
-    layers: Vec<Layer>,
-    head_w: Vec<f32>,
-    head_b: Vec<f32>,
-    input_offset: [f32; 3],
-    input_scale: [f32; 3],
-    output_scale: Vec<f32>,
-    output_offset: Vec<f32>,
-    seq_a: Vec<f32>,
-    seq_b: Vec<f32>,
-    gi: Vec<f32>,
-    gh: Vec<f32>,
-    h: Vec<f32>,
-}
-
-fn take(w: &mut Weights, name: &str) -> Vec<f32> {
-    w.tensors.remove(name).unwrap_or_default()
-}
-
-impl GruInference {
-    /// An engine for `spec` over checked weights.
-    pub fn new(spec: &ModelSpec, mut w: Weights) -> Self {
-        let h = spec.hidden;
-        let layers = (0..spec.layers)
-            .map(|k| Layer {
-                input: if k == 0 { 3 } else { h },
-                w_ih: take(&mut w, &format!("gru.weight_ih_l{k}")),
-                w_hh: take(&mut w, &format!("gru.weight_hh_l{k}")),
-                b_ih: take(&mut w, &format!("gru.bias_ih_l{k}")),
-                b_hh: take(&mut w, &format!("gru.bias_hh_l{k}")),
-            })
-            .collect();
-        let s = take(&mut w, "norm.input_scale");
-        let o = take(&mut w, "norm.input_offset");
-        Self {
-            input_offset: [o[0], o[1], o[2]],
-            spec: spec.clone(),
-            layers,
-            head_w: take(&mut w, "head.weight"),
-            head_b: take(&mut w, "head.bias"),
-            input_scale: [s[0], s[1], s[2]],
-            output_scale: take(&mut w, "norm.output_scale"),
-            output_offset: take(&mut w, "norm.output_offset"),
-            seq_a: vec![0.0; spec.regressor * h.max(3)],
-            seq_b: vec![0.0; spec.regressor * h.max(3)],
-            gi: vec![0.0; spec.regressor * 3 * h],
-            gh: vec![0.0; 3 * h],
-            h: vec![0.0; h],
-        }
-    }
-
-    /// The model this engine runs.
-    pub fn spec(&self) -> &ModelSpec {
-        &self.spec
-    }
-
-    /// Runs the regressor `errors` (oldest first, `spec.regressor` of them, metres) and writes
-    /// the output (physical units) into `out`.
-    pub fn forward(&mut self, errors: &[[f64; 3]], out: &mut [f64]) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has the features the function is compiled for.
-                unsafe { self.forward_avx512(errors, out) };
-                return;
-            }
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                // SAFETY: the CPU has the features the function is compiled for.
-                unsafe { self.forward_avx2(errors, out) };
-                return;
-            }
-        }
-        self.forward_portable(errors, out);
-    }
-
-    /// [`forward`](Self::forward) compiled for AVX-512 (wider loads; the same operations in
-    /// the same order, so the same bits: Rust never fuses a multiply and an add by itself).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    fn forward_avx512(&mut self, errors: &[[f64; 3]], out: &mut [f64]) {
-        self.forward_portable(errors, out);
-    }
-
-    /// [`forward`](Self::forward) compiled for AVX2.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    fn forward_avx2(&mut self, errors: &[[f64; 3]], out: &mut [f64]) {
-        self.forward_portable(errors, out);
-    }
-
-    #[inline(always)]
-    fn forward_portable(&mut self, errors: &[[f64; 3]], out: &mut [f64]) {
-        let hd = self.spec.hidden;
-        let steps = errors.len().min(self.spec.regressor);
-        for (t, e) in errors.iter().take(steps).enumerate() {
-            for k in 0..3 {
-                self.seq_a[t * 3 + k] = (e[k] as f32 - self.input_offset[k]) * self.input_scale[k];
-            }
-        }
-        let g = 3 * hd;
-        for layer in &self.layers {
-            // The input projections of every step in one pass over the weights (a large model
-            // is memory-bound: each weight row is read once, for all steps, while it is in L1).
-            let n = layer.input;
-            for (i, row) in layer.w_ih.chunks_exact(n).enumerate().take(g) {
-                for t in 0..steps {
-                    self.gi[t * g + i] = layer.b_ih[i] + dot(row, &self.seq_a[t * n..(t + 1) * n]);
-                }
-            }
-            self.h.iter_mut().for_each(|v| *v = 0.0);
-            for t in 0..steps {
-                if t == 0 {
-                    // h = 0: the recurrent projection is its bias alone.
-                    self.gh.copy_from_slice(&layer.b_hh);
-                } else {
-                    matvec(&layer.w_hh, &layer.b_hh, &self.h, &mut self.gh);
-                }
-                let gi = &self.gi[t * g..(t + 1) * g];
-                for j in 0..hd {
-                    let r = sigmoid_f(gi[j] + self.gh[j]);
-                    let z = sigmoid_f(gi[hd + j] + self.gh[hd + j]);
-                    let n = tanh_f(gi[2 * hd + j] + r * self.gh[2 * hd + j]);
-                    self.h[j] = (1.0 - z) * n + z * self.h[j];
-                }
-                self.seq_b[t * hd..(t + 1) * hd].copy_from_slice(&self.h);
-            }
-            std::mem::swap(&mut self.seq_a, &mut self.seq_b);
-        }
-        for (o, slot) in out.iter_mut().enumerate().take(self.head_b.len()) {
-            let row = &self.head_w[o * hd..(o + 1) * hd];
-            let y = self.head_b[o] + dot(row, &self.h);
-            *slot = f64::from(y * self.output_scale[o] + self.output_offset[o]);
-        }
-    }
-}
-
-#[inline(always)]
-fn sigmoid_f(x: f32) -> f32 {
-    1.0 / (1.0 + crate::fastmath::exp(-x))
-}
-
-#[inline(always)]
-fn tanh_f(x: f32) -> f32 {
-    2.0 * sigmoid_f(2.0 * x) - 1.0
-}
-
-#[inline(always)]
-fn matvec(w: &[f32], b: &[f32], x: &[f32], out: &mut [f32]) {
-    let n = x.len();
-    for (i, o) in out.iter_mut().enumerate() {
-        *o = b[i] + dot(&w[i * n..(i + 1) * n], x);
-    }
-}
-
-/// A dot product with eight independent accumulators over fixed-size chunks, which the compiler
-/// turns into SIMD (no bounds checks, no serial dependency).
-#[inline(always)]
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let (ca, ta) = a.as_chunks::<8>();
-    let (cb, tb) = b.as_chunks::<8>();
-    let mut acc = [0.0f32; 8];
-    for (x, y) in ca.iter().zip(cb) {
-        for k in 0..8 {
-            acc[k] += x[k] * y[k];
-        }
-    }
-    let tail: f32 = ta.iter().zip(tb).map(|(x, y)| x * y).sum();
-    acc.iter().sum::<f32>() + tail
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -586,62 +408,6 @@ mod tests {
             hidden: 8,
             regressor: 3,
             output,
-        }
-    }
-
-    #[test]
-    fn gates_are_accurate() {
-        for i in -8000..8000 {
-            let x = i as f32 * 0.01;
-            assert!((tanh_f(x) - x.tanh()).abs() < 1e-6, "tanh({x})");
-            let sigmoid = 1.0 / (1.0 + (-x).exp());
-            assert!((sigmoid_f(x) - sigmoid).abs() < 1e-6, "sigmoid({x})");
-        }
-    }
-
-    #[test]
-    fn plain_inference_equals_candle_forward() {
-        let spec = spec(OutputKind::Motor);
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let norm = Normalisation {
-            input_offset: [0.01, -0.02, 0.1],
-            input_scale: [10.0, 12.0, 8.0],
-            output_scale: vec![2.0; 7],
-            output_offset: vec![0.5; 7],
-        };
-        let net = CandleGru::new(&spec, &mut rng, &norm).expect("net");
-        let errors = [[0.1, -0.05, 0.12], [0.08, -0.04, 0.1], [0.06, -0.03, 0.09]];
-        let x = Tensor::from_vec(
-            errors
-                .iter()
-                .flatten()
-                .map(|v| *v as f32)
-                .collect::<Vec<_>>(),
-            (1, 3, 3),
-            &Device::Cpu,
-        )
-        .expect("x");
-        let want = net
-            .forward(&x)
-            .expect("forward")
-            .flatten_all()
-            .expect("flat")
-            .to_vec1::<f32>()
-            .expect("vec");
-        let mut engine = GruInference::new(&spec, net.weights(1).expect("weights"));
-        let mut got = [0.0; 7];
-        engine.forward(&errors, &mut got);
-        // The build this CPU selects (AVX-512, AVX2) computes the portable build's bits.
-        let mut portable = [0.0; 7];
-        engine.forward_portable(&errors, &mut portable);
-        assert_eq!(got.map(f64::to_bits), portable.map(f64::to_bits));
-        for k in 0..7 {
-            assert!(
-                (got[k] - f64::from(want[k])).abs() < 1e-5,
-                "output {k}: {} vs {}",
-                got[k],
-                want[k]
-            );
         }
     }
 
