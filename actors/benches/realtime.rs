@@ -191,9 +191,10 @@ fn main() {
         p.overruns
     );
     println!(
-        "swaps: {} applied, {} refused; acceptance to swap: worst {:.1} µs ({} within one tick)",
+        "swaps: {} applied, {} refused; {} at the first tick boundary after acceptance; acceptance to swap: worst {:.1} µs ({} within one period)",
         applied.len(),
         p.refused,
+        applied.iter().filter(|e| e.boundaries == 1).count(),
         worst as f64 / 1e3,
         applied.iter().filter(|e| e.latency_ns <= period_ns).count()
     );

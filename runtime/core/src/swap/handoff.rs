@@ -24,6 +24,8 @@ pub(crate) struct Staged<M> {
     pub version: u64,
     /// When the loader accepted it (for the swap's latency).
     pub accepted: Instant,
+    /// [`Handoff::boundaries`] when it was staged (set by [`Handoff::stage`]).
+    pub boundary: u64,
 }
 
 /// What happened, in numbers (see [`SwapEvent`](super::SwapEvent) for the kinds).
@@ -36,6 +38,8 @@ pub(crate) struct Note {
     pub reason: u64,
     pub difference: f64,
     pub latency_ns: u64,
+    /// Tick boundaries from staging to the swap (see [`SwapEvent`](super::SwapEvent)).
+    pub boundaries: u64,
 }
 
 /// Shared between the loader thread and the realtime thread.
@@ -53,6 +57,8 @@ pub(crate) struct Handoff<M> {
     pub freed_on_rt: AtomicU64,
     /// Asks the loader thread to end.
     pub stop: AtomicBool,
+    /// Tick boundaries the realtime thread has begun.
+    pub boundaries: AtomicU64,
 }
 
 impl<M> Handoff<M> {
@@ -68,12 +74,14 @@ impl<M> Handoff<M> {
             notes_lost: AtomicU64::new(0),
             freed_on_rt: AtomicU64::new(0),
             stop: AtomicBool::new(false),
+            boundaries: AtomicU64::new(0),
         }
     }
 
     /// Loader side: makes `model` the next one for `slot`; returns the one it supersedes, if
     /// the realtime thread had not taken it yet.
-    pub fn stage(&self, slot: usize, model: Box<Staged<M>>) -> Option<Box<Staged<M>>> {
+    pub fn stage(&self, slot: usize, mut model: Box<Staged<M>>) -> Option<Box<Staged<M>>> {
+        model.boundary = self.boundaries.load(Ordering::Acquire);
         let old = self.pending[slot].swap(Box::into_raw(model), Ordering::AcqRel);
         // SAFETY: every non-null pointer in `pending` came from `Box::into_raw` and is owned by
         // the slot; the swap moved its ownership to us.
@@ -153,6 +161,7 @@ mod tests {
                         model: Probe([v; 256]),
                         version: v,
                         accepted: Instant::now(),
+                        boundary: 0,
                     });
                     if h.stage(0, staged).is_some() {
                         superseded += 1;
@@ -222,6 +231,7 @@ mod tests {
                 model: 0,
                 version: v,
                 accepted: Instant::now(),
+                boundary: 0,
             }));
         }
         assert_eq!(h.freed_on_rt.load(Ordering::Relaxed), 3);

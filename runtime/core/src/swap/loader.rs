@@ -205,6 +205,7 @@ impl<M: Send + 'static> Loader<M> {
                 model,
                 version: v,
                 accepted: Instant::now(),
+                boundary: 0,
             }),
         ))
     }
@@ -222,6 +223,7 @@ impl<M: Send + 'static> Loader<M> {
             reason: why.code(),
             difference: 0.0,
             latency_ns: 0,
+            boundaries: 0,
         };
         self.shared.note(&self.shared.to_rt, note);
     }

@@ -34,6 +34,7 @@ mod tests;
 
 use std::path::PathBuf;
 use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use std::thread::JoinHandle;
 
 use serde::Deserialize;
@@ -64,6 +65,10 @@ crate::message! {
         /// From the loader's acceptance to the swap, wall-clock nanoseconds (0 in
         /// deterministic runs, where both happen at one tick boundary).
         pub latency_ns: u64,
+        /// Tick boundaries begun from the loader's acceptance to the swap, the swapping one
+        /// included: 1 = swapped at the first boundary after acceptance (0 in deterministic
+        /// runs, where both happen at one boundary).
+        pub boundaries: u64,
         /// Why, for refusals: [`Refusal::code`].
         pub reason: u64,
         /// Largest action difference seen in shadow mode.
@@ -323,6 +328,7 @@ impl<M: Send + 'static> HotSwap<M> {
     /// The tick boundary: takes in what the loader accepted and what was asked (rollbacks), and
     /// publishes the events. Call at the start of every tick, before [`act`](Self::act).
     pub fn boundary(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
+        let boundary = self.shared.boundaries.fetch_add(1, Ordering::AcqRel) + 1;
         if let Mode::Inline(loader) = &mut self.mode {
             loader.poll();
         }
@@ -346,6 +352,7 @@ impl<M: Send + 'static> HotSwap<M> {
             } else {
                 staged.accepted.elapsed().as_nanos() as u64
             };
+            let boundaries = boundary.saturating_sub(staged.boundary);
             let active = &mut self.slots[slot];
             if self.shadow_ticks > 0 && active.current.is_some() {
                 let version = staged.version;
@@ -356,11 +363,26 @@ impl<M: Send + 'static> HotSwap<M> {
                 }) {
                     self.shared.retire(old.staged);
                 }
-                let note = self.note(slot, SwapEvent::SHADOW, version, 0, 0.0, latency_ns);
+                let note = Note {
+                    boundaries,
+                    ..self.note(slot, SwapEvent::SHADOW, version, 0, 0.0, latency_ns)
+                };
                 self.send(ctx, note)?;
             } else {
                 self.apply(slot, staged);
-                self.emit(ctx, slot, SwapEvent::APPLIED, 0, 0.0, latency_ns)?;
+                let note = Note {
+                    previous: self.previous_version(slot),
+                    boundaries,
+                    ..self.note(
+                        slot,
+                        SwapEvent::APPLIED,
+                        self.version(slot),
+                        0,
+                        0.0,
+                        latency_ns,
+                    )
+                };
+                self.send(ctx, note)?;
             }
         }
         Ok(())
@@ -511,6 +533,7 @@ impl<M: Send + 'static> HotSwap<M> {
             reason: 0,
             difference,
             latency_ns,
+            boundaries: 0,
         }
     }
 
@@ -574,6 +597,7 @@ impl<M: Send + 'static> HotSwap<M> {
             previous: n.previous,
             tick,
             latency_ns: n.latency_ns,
+            boundaries: n.boundaries,
             reason: n.reason,
             difference: n.difference,
         })?;

@@ -164,7 +164,37 @@ fn a_swap_changes_the_action_exactly_at_the_next_tick_boundary() {
         ),
         (SwapEvent::APPLIED, 2, 1, 3, 0)
     );
+    // Accepted and swapped within one boundary (the loader runs inline).
+    assert_eq!((e[0].boundaries, e[1].boundaries), (0, 0));
     assert_eq!(rig.swap.version(0), 2);
+}
+
+/// With the loader on its own thread, a model is swapped in at the first tick boundary after
+/// it was accepted, however many boundaries the loader took to check it.
+#[test]
+fn a_model_from_the_loader_thread_is_swapped_at_the_first_boundary_after_acceptance() {
+    let mut rig = Rig::on(SwapConfig::default(), Clock::wall());
+    for v in 1..=3u64 {
+        rig.offer(weights(v, [1.0, 1.0], [0.0, 0.0]));
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+        let mut ticks = 0u64;
+        while rig.swap.version(0) != v {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "version {v} never came"
+            );
+            rig.tick([1.0, 1.0]);
+            ticks += 1;
+            std::thread::sleep(std::time::Duration::from_micros(200));
+        }
+        let e = rig.events();
+        let applied: Vec<_> = e.iter().filter(|e| e.kind == SwapEvent::APPLIED).collect();
+        assert_eq!(applied.len(), 1, "{e:?}");
+        assert_eq!(applied[0].version, v);
+        assert_eq!(applied[0].boundaries, 1, "after {ticks} ticks: {e:?}");
+        assert!(applied[0].latency_ns > 0);
+    }
+    rig.swap.stop();
 }
 
 /// Each bad offer is refused with its own reason while version 1 keeps acting.
