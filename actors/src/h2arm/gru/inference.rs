@@ -212,20 +212,16 @@ impl GruInference {
     /// state in `h`.
     #[inline(always)]
     fn layers_window(&mut self, steps: usize) {
-        let g = 3 * self.spec.hidden;
         for layer in &self.layers {
-            input_projections(layer, steps, &self.seq_a, &mut self.gi);
-            self.h.iter_mut().for_each(|v| *v = 0.0);
-            for t in 0..steps {
-                if t == 0 {
-                    // h = 0: the recurrent projection is its bias alone.
-                    self.gh.copy_from_slice(&layer.b_hh);
-                } else {
-                    matvec(&layer.w_hh, &layer.b_hh, &self.h, &mut self.gh);
-                }
-                gates(&self.gi[t * g..(t + 1) * g], &self.gh, &mut self.h);
-                self.seq_b[t * self.h.len()..(t + 1) * self.h.len()].copy_from_slice(&self.h);
-            }
+            layer_steps(
+                layer,
+                steps,
+                &self.seq_a,
+                &mut self.seq_b,
+                &mut self.gi,
+                &mut self.gh,
+                &mut self.h,
+            );
             std::mem::swap(&mut self.seq_a, &mut self.seq_b);
         }
     }
@@ -236,17 +232,15 @@ impl GruInference {
     fn layers_ahead(&mut self, steps: usize) {
         let (hd, g) = (self.spec.hidden, 3 * self.spec.hidden);
         for (k, layer) in self.layers.iter().enumerate() {
-            input_projections(layer, steps, &self.seq_a, &mut self.gi);
-            self.h.iter_mut().for_each(|v| *v = 0.0);
-            for t in 0..steps {
-                if t == 0 {
-                    self.gh.copy_from_slice(&layer.b_hh);
-                } else {
-                    matvec(&layer.w_hh, &layer.b_hh, &self.h, &mut self.gh);
-                }
-                gates(&self.gi[t * g..(t + 1) * g], &self.gh, &mut self.h);
-                self.seq_b[t * hd..(t + 1) * hd].copy_from_slice(&self.h);
-            }
+            layer_steps(
+                layer,
+                steps,
+                &self.seq_a,
+                &mut self.seq_b,
+                &mut self.gi,
+                &mut self.gh,
+                &mut self.h,
+            );
             self.ahead.h[k * hd..(k + 1) * hd].copy_from_slice(&self.h);
             let gh = &mut self.ahead.gh[k * g..(k + 1) * g];
             if steps == 0 {
@@ -273,6 +267,33 @@ impl GruInference {
             self.seq_b[..hd].copy_from_slice(&self.h);
             std::mem::swap(&mut self.seq_a, &mut self.seq_b);
         }
+    }
+}
+
+/// One layer over the first `steps` inputs of `seq_in` from `h = 0`: its outputs go to
+/// `seq_out`, its last state stays in `h`.
+#[inline(always)]
+fn layer_steps(
+    layer: &Layer,
+    steps: usize,
+    seq_in: &[f32],
+    seq_out: &mut [f32],
+    gi: &mut [f32],
+    gh: &mut [f32],
+    h: &mut [f32],
+) {
+    let (hd, g) = (h.len(), gh.len());
+    input_projections(layer, steps, seq_in, gi);
+    h.iter_mut().for_each(|v| *v = 0.0);
+    for t in 0..steps {
+        if t == 0 {
+            // h = 0: the recurrent projection is its bias alone.
+            gh.copy_from_slice(&layer.b_hh);
+        } else {
+            matvec(&layer.w_hh, &layer.b_hh, h, gh);
+        }
+        gates(&gi[t * g..(t + 1) * g], gh, h);
+        seq_out[t * hd..(t + 1) * hd].copy_from_slice(h);
     }
 }
 
@@ -343,20 +364,11 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 
 #[cfg(test)]
 mod tests {
+    use super::super::tests::spec;
     use super::super::{CandleGru, Normalisation, OutputKind};
     use super::*;
     use candle_core::{Device, Tensor};
     use rand::SeedableRng;
-
-    fn spec(output: OutputKind) -> ModelSpec {
-        ModelSpec {
-            name: "m".into(),
-            layers: 2,
-            hidden: 8,
-            regressor: 3,
-            output,
-        }
-    }
 
     #[test]
     fn gates_are_accurate() {

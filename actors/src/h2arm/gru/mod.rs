@@ -401,7 +401,8 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
 
-    fn spec(output: OutputKind) -> ModelSpec {
+    /// A small model of `output` (2 × 8, l = 3), for this module's tests and `inference`'s.
+    pub(super) fn spec(output: OutputKind) -> ModelSpec {
         ModelSpec {
             name: "m".into(),
             layers: 2,
