@@ -12,10 +12,10 @@
 //!
 //! The forward pass is [`GruInference`]: no allocation in the tick. After the action is sent,
 //! the tick computes the next window's first `l − 1` steps, which it already knows, so that the
-//! next decision — from the new observation to the action — runs only the last step. Weights arrive through the
-//! runtime's hot swap ([`runtime_core::swap`]): checked and built off the realtime thread, swapped
-//! in at a tick boundary with one atomic operation, rolled back when an action is not finite or
-//! out of bounds; each step is published on `swaps`.
+//! next decision — from the new observation to the action — runs only the last step. Weights
+//! arrive through the runtime's hot swap ([`runtime_core::swap`]): checked and built off the
+//! realtime thread, swapped in at a tick boundary with one atomic operation, rolled back when an
+//! action is not finite or out of bounds; each step is published on `swaps`.
 
 use std::time::Instant;
 

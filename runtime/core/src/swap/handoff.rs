@@ -81,6 +81,8 @@ impl<M> Handoff<M> {
     /// Loader side: makes `model` the next one for `slot`; returns the one it supersedes, if
     /// the realtime thread had not taken it yet.
     pub fn stage(&self, slot: usize, mut model: Box<Staged<M>>) -> Option<Box<Staged<M>>> {
+        // Read before publishing: a boundary that begins in between (nanoseconds) counts
+        // this model as having waited one boundary more than it did.
         model.boundary = self.boundaries.load(Ordering::Acquire);
         let old = self.pending[slot].swap(Box::into_raw(model), Ordering::AcqRel);
         // SAFETY: every non-null pointer in `pending` came from `Box::into_raw` and is owned by
