@@ -28,7 +28,7 @@ use runtime_core::{
 use serde::Deserialize;
 
 use super::model::{ForwardModel, ModelSpec, Weights};
-use super::mppi::{Dynamics, Mppi, MppiParams, Task, damped_pinv};
+use super::mppi::{Dynamics, Mppi, MppiParams, Task, open_loop_step};
 use super::msgs::{EpisodeSetup, MODEL_KINDS, ModelStatus, Phase};
 use super::paths::Scenario;
 use super::robot::{RobotParams, V3};
@@ -54,8 +54,11 @@ pub struct ControllerParams {
     pub swap: SwapConfig,
 }
 
+/// The open-loop law's default damping μ.
+pub const DEFAULT_OPEN_LOOP_DAMPING: f64 = 0.5;
+
 fn default_damping() -> f64 {
-    0.5
+    DEFAULT_OPEN_LOOP_DAMPING
 }
 
 impl Params for ControllerParams {
@@ -254,21 +257,15 @@ impl Actor for Controller {
             let estimate = ep.estimate.unwrap_or(observed);
             let jac = model.jacobian(&estimate, &ep.u, self.p.mppi.jacobian_step_m);
             let bound = self.p.mppi.velocity_bound_m_s * dt;
-            if let Some(pinv) = damped_pinv(&jac, self.p.open_loop_damping) {
-                // The lead-in reaches the first point through the model; then the reference's
-                // own motion is followed, u̇ = J⁺ ẋ_ref, as in the paper.
-                let e: V3 = if t < scenario.lead_in_s() {
-                    std::array::from_fn(|i| self.reference[0][i] - estimate[i])
-                } else {
-                    let now = scenario.reference(setup.target as usize, t);
-                    std::array::from_fn(|i| self.reference[0][i] - now[i])
-                };
-                let du: V3 = std::array::from_fn(|r| {
-                    (0..3)
-                        .map(|c| pinv[r][c] * e[c])
-                        .sum::<f64>()
-                        .clamp(-bound, bound)
-                });
+            // The lead-in reaches the first point through the model; then the reference's own
+            // motion is followed, u̇ = J⁺ ẋ_ref, as in the paper.
+            let e: V3 = if t < scenario.lead_in_s() {
+                std::array::from_fn(|i| self.reference[0][i] - estimate[i])
+            } else {
+                let now = scenario.reference(setup.target as usize, t);
+                std::array::from_fn(|i| self.reference[0][i] - now[i])
+            };
+            if let Some(du) = open_loop_step(&jac, &e, self.p.open_loop_damping, bound) {
                 ep.v = du.map(|d| d / dt);
                 ep.u = robot.clamp(&std::array::from_fn(|i| ep.u[i] + du[i]));
             }

@@ -459,6 +459,19 @@ pub fn damped_pinv(j: &[[f64; 3]; 3], mu: f64) -> Option<[[f64; 3]; 3]> {
     Some(out)
 }
 
+/// The open-loop law's rod step for a tip step `e`: `Δu = J⁺ e` with the damped pseudo-inverse
+/// (damping `mu`) of the Jacobian `jac`, each rod within `±bound`; `None` where `J Jᵀ + μ² I`
+/// is singular.
+pub fn open_loop_step(jac: &[[f64; 3]; 3], e: &V3, mu: f64, bound: f64) -> Option<V3> {
+    let pinv = damped_pinv(jac, mu)?;
+    Some(std::array::from_fn(|r| {
+        (0..3)
+            .map(|c| pinv[r][c] * e[c])
+            .sum::<f64>()
+            .clamp(-bound, bound)
+    }))
+}
+
 fn inverse3(a: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
     let det = a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1])
         - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
@@ -480,6 +493,22 @@ fn inverse3(a: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_open_loop_step_follows_the_tip_step_within_the_bound() {
+        let j = [[10.0, 0.0, 0.0], [0.0, 10.0, 0.0], [0.0, 0.0, 1.0]];
+        // Undamped, a tip step maps back exactly; damped, each direction shrinks by σ²/(σ²+μ²).
+        let du = open_loop_step(&j, &[1e-3, -2e-3, 5e-4], 0.0, 1.0).expect("regular");
+        for (got, want) in du.iter().zip([1e-4, -2e-4, 5e-4]) {
+            assert!((got - want).abs() < 1e-12, "{du:?}");
+        }
+        let du = open_loop_step(&j, &[0.0, 0.0, 5e-4], 0.5, 1.0).expect("regular");
+        assert!((du[2] - 5e-4 / 1.25).abs() < 1e-12, "{du:?}");
+        // Each rod within the bound.
+        let du = open_loop_step(&j, &[1e-2, 0.0, 1e-2], 0.0, 1e-4).expect("regular");
+        assert_eq!([du[0], du[2]], [1e-4, 1e-4]);
+        assert!(open_loop_step(&[[0.0; 3]; 3], &[1e-3; 3], 0.0, 1.0).is_none());
+    }
 
     #[test]
     fn pseudo_inverse_inverts_a_regular_jacobian() {

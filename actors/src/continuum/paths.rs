@@ -3,7 +3,8 @@
 //!
 //! Each is a tip position as a function of the time since the episode began. Every episode
 //! starts with a lead-in of [`LEAD_IN_S`] during which the reference holds its first point, so
-//! the robot can travel there from rest; the lead-in is not scored (static targets are scored
+//! the robot can travel there from rest ([`UNSEEN_LEAD_IN_S`] for the unseen eight, whose first
+//! point is 21 mm of rod away: 11 s at the controller's speed bound); the lead-in is not scored (static targets are scored
 //! from the start: settling is what they measure). Planar shapes lie in the plane
 //! `z = PLANE_Z`, centred on the axis.
 
@@ -13,6 +14,8 @@ use super::robot::V3;
 
 /// Unscored lead-in of trajectory episodes, s.
 pub const LEAD_IN_S: f64 = 5.0;
+/// Unscored lead-in of the unseen eight, s.
+pub const UNSEEN_LEAD_IN_S: f64 = 15.0;
 /// Height of the planar shapes, m.
 pub const PLANE_Z: f64 = 0.095;
 
@@ -93,10 +96,10 @@ impl Scenario {
 
     /// Unscored lead-in, s.
     pub fn lead_in_s(self) -> f64 {
-        if self == Scenario::Static {
-            0.0
-        } else {
-            LEAD_IN_S
+        match self {
+            Scenario::Static => 0.0,
+            Scenario::UnseenEight => UNSEEN_LEAD_IN_S,
+            _ => LEAD_IN_S,
         }
     }
 
@@ -249,8 +252,27 @@ mod tests {
             }
         }
         // The unseen eight leaves the demonstration space.
-        let (u, _) = reach(&p, &Scenario::UnseenEight.reference(0, LEAD_IN_S));
+        let (u, _) = reach(&p, &Scenario::UnseenEight.reference(0, 0.0));
         assert!(u[0] > demo.upper_m[0], "{u:?}");
+    }
+
+    #[test]
+    fn every_lead_in_is_long_enough_to_reach_the_first_point_from_rest() {
+        // The controller's rod speed bound (`MppiParams::velocity_bound_m_s`'s default).
+        let bound = crate::continuum::mppi::MppiParams::default().velocity_bound_m_s;
+        let p = RobotParams::default();
+        for scenario in Scenario::ALL {
+            let (u, _) = reach(&p, &scenario.reference(0, 0.0));
+            let travel = u.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            if scenario != Scenario::Static {
+                assert!(
+                    travel / bound <= 0.75 * scenario.lead_in_s(),
+                    "{scenario:?}: {:.1} mm of rod take {:.1} s at the bound",
+                    travel * 1e3,
+                    travel / bound
+                );
+            }
+        }
     }
 
     #[test]
