@@ -20,8 +20,8 @@
 use actors::continuum::controller::DEFAULT_OPEN_LOOP_DAMPING;
 use actors::continuum::demos::{OperatorParams, record};
 use actors::continuum::model::{ForwardModel, ModelKind, ModelSpec};
-use actors::continuum::mppi::{MppiParams, damped_pinv, open_loop_step};
-use actors::continuum::paths::Scenario;
+use actors::continuum::mppi::{MppiParams, open_loop_step};
+use actors::continuum::paths::{Scenario, reach};
 use actors::continuum::robot::{Actuators, RobotParams, V3, tip};
 use actors::continuum::seeded;
 use actors::continuum::train::{TrainConfig, train};
@@ -55,24 +55,6 @@ fn relative_error(model: &[[f64; 3]; 3], truth: &[[f64; 3]; 3]) -> f64 {
     (d / s).sqrt()
 }
 
-/// Rods that put the true tip at `x` (damped Newton on the exact kinematics).
-fn reach(robot: &RobotParams, x: &V3) -> V3 {
-    let mut exact = |_: &V3, u: &V3| tip(robot, u);
-    let mut u = [0.0; 3];
-    for _ in 0..60 {
-        let now = tip(robot, &u);
-        let e: V3 = std::array::from_fn(|i| x[i] - now[i]);
-        let Some(inv) = damped_pinv(&jacobian(&mut exact, &now, &u, 1e-6), 1e-3) else {
-            break;
-        };
-        for r in 0..3 {
-            u[r] += (0..3).map(|c| inv[r][c] * e[c]).sum::<f64>();
-        }
-        u = robot.clamp(&u);
-    }
-    u
-}
-
 /// Fit RMS (m) and mean relative Jacobian error over a grid of rods within `±half`.
 fn grid_fit(robot: &RobotParams, fk: &mut Kinematics, half: f64, fd: f64) -> (f64, f64) {
     let mut exact = |_: &V3, u: &V3| tip(robot, u);
@@ -103,7 +85,7 @@ fn unseen_jacobian(robot: &RobotParams, fk: &mut Kinematics, fd: f64) -> (f64, f
     let (mut err, mut ratio) = (0.0, 0.0);
     for k in 0..n {
         let x = sc.reference(0, sc.lead_in_s() + sc.duration_s() * k as f64 / n as f64);
-        let u = reach(robot, &x);
+        let (u, _) = reach(robot, &x);
         let truth = jacobian(&mut exact, &x, &u, 1e-5);
         let model = jacobian(fk, &x, &u, fd);
         err += relative_error(&model, &truth) / n as f64;

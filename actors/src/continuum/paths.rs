@@ -10,7 +10,7 @@
 
 use std::f64::consts::{PI, TAU};
 
-use super::robot::V3;
+use super::robot::{RobotParams, V3, tip};
 
 /// Unscored lead-in of trajectory episodes, s.
 pub const LEAD_IN_S: f64 = 5.0;
@@ -197,36 +197,38 @@ fn helix(centre: [f64; 2], s: f64) -> V3 {
     ]
 }
 
+/// Rod inputs that put the true tip at `x`, by damped Newton steps on the robot model, and the
+/// distance left between that tip and `x`, m.
+pub fn reach(p: &RobotParams, x: &V3) -> (V3, f64) {
+    let mut u = [0.0; 3];
+    for _ in 0..60 {
+        let now = tip(p, &u);
+        let e: V3 = std::array::from_fn(|i| x[i] - now[i]);
+        let mut j = [[0.0; 3]; 3];
+        for c in 0..3 {
+            let mut du = u;
+            du[c] += 1e-6;
+            let t = tip(p, &du);
+            for r in 0..3 {
+                j[r][c] = (t[r] - now[r]) / 1e-6;
+            }
+        }
+        let Some(inv) = super::mppi::damped_pinv(&j, 1e-3) else {
+            break;
+        };
+        for r in 0..3 {
+            u[r] += (0..3).map(|c| inv[r][c] * e[c]).sum::<f64>();
+        }
+        u = p.clamp(&u);
+    }
+    let now = tip(p, &u);
+    let err = (0..3).map(|i| (now[i] - x[i]).powi(2)).sum::<f64>().sqrt();
+    (u, err)
+}
+
 #[cfg(test)]
 mod tests {
-    use super::super::robot::{RobotParams, tip};
     use super::*;
-
-    /// Rod inputs that put the true tip at `x`, by damped Newton steps on the robot model.
-    fn reach(p: &RobotParams, x: &V3) -> (V3, f64) {
-        let mut u = [0.0; 3];
-        for _ in 0..60 {
-            let now = tip(p, &u);
-            let e: V3 = std::array::from_fn(|i| x[i] - now[i]);
-            let mut j = [[0.0; 3]; 3];
-            for c in 0..3 {
-                let mut du = u;
-                du[c] += 1e-6;
-                let t = tip(p, &du);
-                for r in 0..3 {
-                    j[r][c] = (t[r] - now[r]) / 1e-6;
-                }
-            }
-            let inv = crate::continuum::mppi::damped_pinv(&j, 1e-3).expect("regular");
-            for r in 0..3 {
-                u[r] += (0..3).map(|c| inv[r][c] * e[c]).sum::<f64>();
-            }
-            u = p.clamp(&u);
-        }
-        let now = tip(p, &u);
-        let err = (0..3).map(|i| (now[i] - x[i]).powi(2)).sum::<f64>().sqrt();
-        (u, err)
-    }
 
     #[test]
     fn every_reference_is_reachable_and_the_seen_eight_is_demonstrated() {
