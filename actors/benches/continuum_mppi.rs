@@ -153,6 +153,29 @@ fn python_timings() -> Result<(String, [f64; 2], [f64; 2]), String> {
     Ok((version, row("jacobian")?, row("full")?))
 }
 
+/// Full ANODE rollouts with the model's batches on the GPU (`--features cuda`).
+#[cfg(feature = "cuda")]
+fn gpu_row(weights: &actors::continuum::model::Weights) -> Result<Timing, String> {
+    let name = actors::continuum::gpu::probe().map_err(|e| e.to_string())?;
+    let mut model = ForwardModel::with_cuda(weights).map_err(|e| e.to_string())?;
+    let row = time_mppi(
+        &mut model,
+        Dynamics::Full,
+        20,
+        &format!("full ANODE rollouts (ABM4 × 4) on {name}"),
+    );
+    if model.on_gpu() {
+        Ok(row)
+    } else {
+        Err("the GPU failed during the run (see the log)".into())
+    }
+}
+
+#[cfg(not(feature = "cuda"))]
+fn gpu_row(_: &actors::continuum::model::Weights) -> Result<Timing, String> {
+    Err("not built with the `cuda` feature (cargo bench -p actors --features cuda --bench continuum_mppi)".into())
+}
+
 fn main() {
     let robot = RobotParams::default();
     let mut rng = seeded(1);
@@ -170,6 +193,7 @@ fn main() {
     };
     let mut rows = Vec::new();
     let mut anode_models = Vec::new();
+    let mut anode_weights = Vec::new();
     for (method, steps) in [(Method::Abm4, 4), (Method::Rk4, 2)] {
         let spec = ModelSpec {
             method,
@@ -179,6 +203,7 @@ fn main() {
         let (weights, _) =
             train(&spec, &samples, &config, &mut rng, 1, |_, _, _| {}).expect("training");
         anode_models.push((spec, ForwardModel::new(&weights).expect("weights")));
+        anode_weights.push(weights);
     }
     let (spec, model) = &mut anode_models[0];
     let evals = model.evaluations_per_row();
@@ -210,6 +235,7 @@ fn main() {
             spec.steps
         ),
     ));
+    let gpu = gpu_row(&anode_weights[0]);
     // Raw batched inference: one call over all K rows of one horizon step.
     let (_, model) = &mut anode_models[0];
     let u: Vec<f32> = (0..500 * 3)
@@ -247,6 +273,13 @@ fn main() {
             "| {} | {:.3} | {:.3} | {:.3} | {} |",
             r.label, r.min_ms, r.median_ms, r.p90_ms, r.runs
         );
+    }
+    match gpu {
+        Ok(r) => println!(
+            "| {} | {:.3} | {:.3} | {:.3} | {} |",
+            r.label, r.min_ms, r.median_ms, r.p90_ms, r.runs
+        ),
+        Err(e) => println!("\nGPU rollouts skipped: {e}"),
     }
     println!("\n{inference}");
     match python_timings() {

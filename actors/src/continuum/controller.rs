@@ -28,7 +28,7 @@ use runtime_core::{
 use serde::Deserialize;
 
 use super::model::{ForwardModel, ModelSpec, Weights};
-use super::mppi::{Dynamics, Mppi, MppiParams, Task, open_loop_step};
+use super::mppi::{ComputeDevice, Dynamics, Mppi, MppiParams, Task, open_loop_step};
 use super::msgs::{EpisodeSetup, MODEL_KINDS, ModelStatus, Phase};
 use super::paths::Scenario;
 use super::robot::{RobotParams, V3};
@@ -52,6 +52,17 @@ pub struct ControllerParams {
     /// How weight offers are gated (a trusted signing key); see [`SwapConfig`].
     #[serde(default)]
     pub swap: SwapConfig,
+}
+
+/// The model for `w`, with its large batches on the GPU where `cuda` (validation has refused
+/// `cuda` where the feature is not built).
+fn build_model(w: &Weights, cuda: bool) -> Result<ForwardModel, String> {
+    #[cfg(feature = "cuda")]
+    if cuda {
+        return ForwardModel::with_cuda(w).map_err(|e| e.to_string());
+    }
+    let _ = cuda;
+    ForwardModel::new(w).map_err(|e| e.to_string())
 }
 
 /// The open-loop law's default damping μ.
@@ -133,6 +144,13 @@ impl Actor for Controller {
             dynamics: Dynamics::Full,
             ..p.mppi.clone()
         };
+        let cuda = p.mppi.device == ComputeDevice::Cuda;
+        #[cfg(feature = "cuda")]
+        if cuda {
+            let name = crate::continuum::gpu::probe()
+                .map_err(|e| BuildError::Invalid(format!("mppi.device cuda: {e}")))?;
+            tracing::info!("continuum controller: full rollouts on {name}");
+        }
         let specs: Vec<Option<ModelSpec>> = MODEL_KINDS
             .iter()
             .map(|k| p.models.iter().find(|m| m.kind == *k).cloned())
@@ -160,7 +178,7 @@ impl Actor for Controller {
                     .as_ref()
                     .ok_or("this model is not configured here")?;
                 let w = Weights::from_safetensors(bytes, spec).map_err(|e| e.to_string())?;
-                ForwardModel::new(&w).map_err(|e| e.to_string())
+                build_model(&w, cuda)
             }),
         )?;
         Ok(Self {

@@ -3,7 +3,8 @@
 //!
 //! Map: [`robot`] (backbone and actuators), [`demos`] (the operator's demonstrations),
 //! [`solver`] (RK4, ABM4), [`mlp`] (networks), [`model`] (ANODE, MLP, NARX: weights and
-//! batched inference), [`train`] (candle training), [`mppi`] (the controller's optimiser),
+//! batched inference; [`gpu`] runs it on an NVIDIA GPU with the `cuda` feature), [`train`]
+//! (candle training), [`mppi`] (the controller's optimiser),
 //! [`paths`] (the experiments' references); the actors [`rig`] (plant, camera, operator),
 //! [`trainer`], [`controller`] and [`study`] (+ [`report`]), with [`msgs`] shared.
 //!
@@ -17,6 +18,7 @@
 
 pub mod controller;
 pub mod demos;
+pub mod gpu;
 pub mod mlp;
 pub mod model;
 pub mod mppi;

@@ -412,6 +412,9 @@ pub struct ForwardModel {
     buffers: SolveBuffers,
     rows_in: Vec<f32>,
     rows_out: Vec<f32>,
+    /// The same model on the GPU, for batches of [`super::gpu::MIN_ROWS`] rows or more.
+    #[cfg(feature = "cuda")]
+    gpu: Option<super::gpu::CudaModel>,
     /// Version of the weights.
     pub version: u64,
 }
@@ -456,8 +459,26 @@ impl ForwardModel {
             buffers,
             rows_in: vec![0.0; CHUNK * 8],
             rows_out: vec![0.0; CHUNK * 8],
+            #[cfg(feature = "cuda")]
+            gpu: None,
             version: weights.version,
         })
+    }
+
+    /// Prepares `weights` for inference on the CPU and, for large batches, on GPU 0.
+    #[cfg(feature = "cuda")]
+    pub fn with_cuda(weights: &Weights) -> Result<Self, super::gpu::GpuError> {
+        let mut model = Self::new(weights)?;
+        model.gpu = Some(super::gpu::CudaModel::new(weights)?);
+        Ok(model)
+    }
+
+    /// Whether large batches run on the GPU.
+    pub fn on_gpu(&self) -> bool {
+        #[cfg(feature = "cuda")]
+        return self.gpu.is_some();
+        #[cfg(not(feature = "cuda"))]
+        false
     }
 
     /// What the model is.
@@ -475,8 +496,24 @@ impl ForwardModel {
 
     /// The predicted tip after input `u` (rows × 3, m) from tip `x` (rows × 3, m; only the NARX
     /// reads it), into `out` (rows × 3, m).
+    ///
+    /// With a GPU attached ([`Self::with_cuda`]) batches of [`super::gpu::MIN_ROWS`] rows or
+    /// more run there. If the GPU fails, the error is logged, the GPU dropped, and this and
+    /// every later batch computed on the CPU.
     pub fn predict(&mut self, x: &[f32], u: &[f32], out: &mut [f32]) {
         let rows = u.len() / 3;
+        #[cfg(feature = "cuda")]
+        if rows >= super::gpu::MIN_ROWS
+            && let Some(gpu) = &mut self.gpu
+        {
+            match gpu.predict(x, u, out) {
+                Ok(()) => return,
+                Err(e) => {
+                    tracing::error!("continuum model on the GPU failed, going on on the CPU: {e}");
+                    self.gpu = None;
+                }
+            }
+        }
         let mut start = 0;
         while start < rows {
             let n = (rows - start).min(CHUNK);
@@ -705,4 +742,4 @@ impl ForwardModel {
 
 #[cfg(test)]
 #[path = "model_tests.rs"]
-mod tests;
+pub(crate) mod tests;

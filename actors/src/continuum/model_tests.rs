@@ -8,7 +8,7 @@ use crate::continuum::mlp::CandleMlp;
 use crate::continuum::seeded;
 use crate::continuum::solver;
 
-fn random_weights(spec: &ModelSpec, seed: u64) -> Weights {
+pub(crate) fn random_weights(spec: &ModelSpec, seed: u64) -> Weights {
     let net = CandleMlp::new(&spec.shape(), &mut seeded(seed), 1.0).expect("net");
     let mut w = Weights {
         spec: spec.clone(),

@@ -37,6 +37,18 @@ pub enum Dynamics {
     Full,
 }
 
+/// Where the full rollouts' model evaluations run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ComputeDevice {
+    /// Batched on the CPU (one thread).
+    #[default]
+    Cpu,
+    /// On NVIDIA GPU 0, one thread per sample (needs the `cuda` feature and a CUDA driver);
+    /// batches smaller than [`super::gpu::MIN_ROWS`] (the Jacobian's) stay on the CPU.
+    Cuda,
+}
+
 /// The controller's settings (the paper's values where it gives them).
 #[derive(Clone, Debug, PartialEq, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -83,6 +95,9 @@ pub struct MppiParams {
     /// Finite-difference step of the Jacobian, m.
     #[serde(default = "d::fd")]
     pub jacobian_step_m: f64,
+    /// Where the full rollouts run (`cpu` by default).
+    #[serde(default)]
+    pub device: ComputeDevice,
 }
 
 mod d {
@@ -145,6 +160,7 @@ impl Default for MppiParams {
             cost_unit_m: d::unit(),
             dynamics: d::dynamics(),
             jacobian_step_m: d::fd(),
+            device: ComputeDevice::Cpu,
         }
     }
 }
@@ -175,7 +191,15 @@ impl MppiParams {
         }
         ParamError::positive(&f("obstacle_radius_m"), self.obstacle_radius_m)?;
         ParamError::positive(&f("cost_unit_m"), self.cost_unit_m)?;
-        ParamError::positive(&f("jacobian_step_m"), self.jacobian_step_m)
+        ParamError::positive(&f("jacobian_step_m"), self.jacobian_step_m)?;
+        if self.device == ComputeDevice::Cuda && !cfg!(feature = "cuda") {
+            return Err(ParamError::new(
+                f("device"),
+                "`cuda` needs the runtime built with the `cuda` feature \
+                 (cargo run --release -p runtime-cli --features cuda -- up …)",
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -493,6 +517,25 @@ fn inverse3(a: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_gpu_is_refused_where_it_is_not_built() {
+        let p = MppiParams {
+            device: ComputeDevice::Cuda,
+            ..MppiParams::default()
+        };
+        let checked = p.validate("mppi.");
+        if cfg!(feature = "cuda") {
+            assert!(checked.is_ok(), "{checked:?}");
+        } else {
+            let e = checked.expect_err("no cuda feature").to_string();
+            assert!(
+                e.contains("mppi.device") && e.contains("--features cuda"),
+                "{e}"
+            );
+        }
+        assert!(MppiParams::default().validate("mppi.").is_ok());
+    }
 
     #[test]
     fn the_open_loop_step_follows_the_tip_step_within_the_bound() {

@@ -193,10 +193,27 @@ fn main() -> ExitCode {
     match run(Cli::parse()) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_chain(&e));
             ExitCode::FAILURE
         }
     }
+}
+
+/// An error and its causes, `: `-separated, leaving out a cause whose text the message before
+/// it already shows (the runtime's errors embed their source: `building actor `x`: why`).
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if out.contains(&text) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+    }
+    out
 }
 
 fn load(file: &Path) -> Result<Option<Topology>, anyhow::Error> {
@@ -704,4 +721,22 @@ fn up(
         exec::wall::run(t, &registry, &options)?
     };
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::error_chain;
+    use runtime_core::BuildError;
+    use runtime_core::exec::RunError;
+
+    #[test]
+    fn a_cause_the_message_shows_is_not_repeated_and_others_are_kept() {
+        let e = anyhow::Error::from(RunError::Build {
+            actor: "controller".into(),
+            source: BuildError::Invalid("no driver".into()),
+        });
+        assert_eq!(error_chain(&e), "building actor `controller`: no driver");
+        let e = anyhow::Error::from(std::io::Error::other("disk full")).context("writing x");
+        assert_eq!(error_chain(&e), "writing x: disk full");
+    }
 }
