@@ -130,6 +130,14 @@ mod cuda {
         /// NVRTC did not compile the kernel.
         #[error("NVRTC: {0}")]
         Compile(#[from] CompileError),
+        /// NVRTC did not compile the kernel to machine code for `arch`.
+        #[error("NVRTC ({arch}): {message}")]
+        Nvrtc {
+            /// The GPU architecture, `sm_XY`.
+            arch: String,
+            /// What failed, with NVRTC's log.
+            message: String,
+        },
         /// The weights do not pack.
         #[error(transparent)]
         Weights(#[from] WeightsError),
@@ -152,18 +160,111 @@ mod cuda {
         Ok(())
     }
 
-    /// Compiles [`SOURCE`] for `inputs` to PTX (no GPU needed, only NVRTC).
-    pub fn compile(inputs: &KernelInputs) -> Result<cudarc::nvrtc::Ptx, GpuError> {
+    fn nvrtc() -> Result<(), GpuError> {
         // SAFETY: only tries to open the shared library.
         if !unsafe { cudarc::nvrtc::sys::is_culib_present() } {
             return Err(GpuError::Library("the NVRTC library (libnvrtc.so)"));
         }
+        Ok(())
+    }
+
+    /// Compiles [`SOURCE`] for `inputs` to PTX (no GPU needed, only NVRTC), which the driver
+    /// compiles for its GPU when the module loads. A driver older than the NVRTC cannot: PTX
+    /// carries the NVRTC's ISA version.
+    pub fn compile(inputs: &KernelInputs) -> Result<cudarc::nvrtc::Ptx, GpuError> {
+        nvrtc()?;
         let opts = CompileOptions {
             options: inputs.defines().to_vec(),
             name: Some("predict.cu".into()),
             ..Default::default()
         };
         Ok(compile_ptx_with_opts(SOURCE, opts)?)
+    }
+
+    /// Compiles [`SOURCE`] for `inputs` to machine code (a CUBIN) for GPUs of compute
+    /// capability `major.minor` (no GPU needed, only NVRTC). Unlike PTX it needs no compiler in
+    /// the driver, so it loads under a driver older than the NVRTC, down to the first of its
+    /// major version (CUDA's minor-version compatibility).
+    pub fn compile_cubin(
+        inputs: &KernelInputs,
+        (major, minor): (i32, i32),
+    ) -> Result<Vec<u8>, GpuError> {
+        use cudarc::nvrtc::{result, sys};
+        nvrtc()?;
+        let arch = format!("sm_{major}{minor}");
+        let fail = |what: &str, e: result::NvrtcError| GpuError::Nvrtc {
+            arch: arch.clone(),
+            message: format!("{what}: {e}"),
+        };
+        let src = std::ffi::CString::new(SOURCE).expect("the kernel source has no NUL");
+        let program = Program(
+            result::create_program(&src, Some(c"predict.cu")).map_err(|e| fail("create", e))?,
+        );
+        let mut options = inputs.defines().to_vec();
+        options.push(format!("--gpu-architecture={arch}"));
+        // SAFETY: `program` is live until it drops, after its last use here; the buffers are
+        // sized by NVRTC's own size queries.
+        unsafe {
+            if let Err(e) = result::compile_program(program.0, &options) {
+                let log = result::get_program_log(program.0).unwrap_or_default();
+                let log = std::ffi::CStr::from_ptr(log.as_ptr())
+                    .to_string_lossy()
+                    .into_owned();
+                return Err(fail("compile", e).with_log(&log));
+            }
+            let mut size = 0usize;
+            sys::nvrtcGetCUBINSize(program.0, &mut size)
+                .result()
+                .map_err(|e| fail("CUBIN size", e))?;
+            let mut cubin = vec![0u8; size];
+            sys::nvrtcGetCUBIN(program.0, cubin.as_mut_ptr().cast())
+                .result()
+                .map_err(|e| fail("CUBIN", e))?;
+            Ok(cubin)
+        }
+    }
+
+    /// An NVRTC program, destroyed when dropped.
+    struct Program(cudarc::nvrtc::sys::nvrtcProgram);
+
+    impl Drop for Program {
+        fn drop(&mut self) {
+            // SAFETY: created by `create_program` and destroyed only here.
+            let _ = unsafe { cudarc::nvrtc::result::destroy_program(self.0) };
+        }
+    }
+
+    impl GpuError {
+        fn with_log(self, log: &str) -> Self {
+            match self {
+                GpuError::Nvrtc { arch, message } if !log.trim().is_empty() => GpuError::Nvrtc {
+                    arch,
+                    message: format!("{message}\n{}", log.trim_end()),
+                },
+                other => other,
+            }
+        }
+    }
+
+    /// Loads the kernel for `ctx`'s GPU: machine code for its compute capability where this
+    /// NVRTC knows it, else PTX for the driver to compile.
+    fn load_kernel(
+        ctx: &Arc<CudaContext>,
+        inputs: &KernelInputs,
+    ) -> Result<CudaFunction, GpuError> {
+        let machine_code = ctx
+            .compute_capability()
+            .map_err(GpuError::from)
+            .and_then(|cc| compile_cubin(inputs, cc))
+            .and_then(|cubin| Ok(ctx.load_module(cudarc::nvrtc::Ptx::from_binary(cubin))?));
+        let module = match machine_code {
+            Ok(module) => module,
+            Err(e) => {
+                tracing::info!("continuum kernel: no machine code for this GPU ({e}); loading PTX");
+                ctx.load_module(compile(inputs)?)?
+            }
+        };
+        Ok(module.load_function(KERNEL)?)
     }
 
     /// A model on the GPU with buffers for `capacity` rows (grown when a batch is larger).
@@ -195,10 +296,9 @@ mod cuda {
         pub fn new(weights: &Weights) -> Result<Self, GpuError> {
             libraries()?;
             let inputs = KernelInputs::new(weights)?;
-            let ptx = compile(&inputs)?;
             let ctx = CudaContext::new(0)?;
             let stream = ctx.default_stream();
-            let function = ctx.load_module(ptx)?.load_function(KERNEL)?;
+            let function = load_kernel(&ctx, &inputs)?;
             let capacity = 3 * 512;
             Ok(Self {
                 meta: stream.clone_htod(&inputs.meta)?,
@@ -266,7 +366,7 @@ mod cuda {
 }
 
 #[cfg(feature = "cuda")]
-pub use cuda::compile;
+pub use cuda::{compile, compile_cubin};
 
 #[cfg(test)]
 #[path = "gpu_kernel_tests.rs"]

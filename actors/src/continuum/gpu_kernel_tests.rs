@@ -189,6 +189,39 @@ fn nvrtc_compiles_the_kernel() {
     }
 }
 
+/// With the feature, NVRTC (where it loads) compiles the source to machine code for the GPUs
+/// of the paper's time and of now (Ampere, Hopper): ELF images that hold the kernel; an
+/// architecture NVRTC does not know is an error that names it. `CONTINUUM_REQUIRE_NVRTC=1`
+/// makes a missing NVRTC a failure.
+#[cfg(feature = "cuda")]
+#[test]
+fn nvrtc_compiles_the_kernel_to_machine_code() {
+    let inputs =
+        KernelInputs::new(&random_weights(&ModelSpec::paper(ModelKind::Anode), 1)).expect("pack");
+    for arch in [(8, 0), (9, 0)] {
+        match super::compile_cubin(&inputs, arch) {
+            Ok(cubin) => {
+                assert_eq!(&cubin[..4], b"\x7fELF", "{arch:?}");
+                assert!(
+                    cubin
+                        .windows(super::KERNEL.len())
+                        .any(|w| w == super::KERNEL.as_bytes()),
+                    "{arch:?}: no kernel in the image"
+                );
+            }
+            Err(super::GpuError::Library(what))
+                if std::env::var_os("CONTINUUM_REQUIRE_NVRTC").is_none() =>
+            {
+                eprintln!("skipped: {what} not found");
+                return;
+            }
+            Err(e) => panic!("{arch:?}: {e}"),
+        }
+    }
+    let e = super::compile_cubin(&inputs, (1, 0)).expect_err("no such GPU");
+    assert!(e.to_string().contains("sm_10"), "{e}");
+}
+
 /// On a machine with a GPU: the model on the GPU predicts what the CPU path predicts.
 #[cfg(feature = "cuda")]
 #[test]
