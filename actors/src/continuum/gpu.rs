@@ -150,14 +150,11 @@ mod cuda {
     }
 
     fn libraries() -> Result<(), GpuError> {
-        // SAFETY: both only try to open the shared libraries.
+        // SAFETY: only tries to open the shared library.
         if !unsafe { cudarc::driver::sys::is_culib_present() } {
             return Err(GpuError::Library("the CUDA driver library (libcuda.so)"));
         }
-        if !unsafe { cudarc::nvrtc::sys::is_culib_present() } {
-            return Err(GpuError::Library("the NVRTC library (libnvrtc.so)"));
-        }
-        Ok(())
+        nvrtc()
     }
 
     fn nvrtc() -> Result<(), GpuError> {
@@ -192,13 +189,13 @@ mod cuda {
         use cudarc::nvrtc::{result, sys};
         nvrtc()?;
         let arch = format!("sm_{major}{minor}");
-        let fail = |what: &str, e: result::NvrtcError| GpuError::Nvrtc {
+        let fail = |what: &str, e: result::NvrtcError, log: &str| GpuError::Nvrtc {
             arch: arch.clone(),
-            message: format!("{what}: {e}"),
+            message: format!("{what}: {e}{log}"),
         };
         let src = std::ffi::CString::new(SOURCE).expect("the kernel source has no NUL");
         let program = Program(
-            result::create_program(&src, Some(c"predict.cu")).map_err(|e| fail("create", e))?,
+            result::create_program(&src, Some(c"predict.cu")).map_err(|e| fail("create", e, ""))?,
         );
         let mut options = inputs.defines().to_vec();
         options.push(format!("--gpu-architecture={arch}"));
@@ -207,19 +204,23 @@ mod cuda {
         unsafe {
             if let Err(e) = result::compile_program(program.0, &options) {
                 let log = result::get_program_log(program.0).unwrap_or_default();
-                let log = std::ffi::CStr::from_ptr(log.as_ptr())
-                    .to_string_lossy()
-                    .into_owned();
-                return Err(fail("compile", e).with_log(&log));
+                let log = std::ffi::CStr::from_ptr(log.as_ptr()).to_string_lossy();
+                let log = log.trim_end();
+                let log = if log.is_empty() {
+                    String::new()
+                } else {
+                    format!("\n{log}")
+                };
+                return Err(fail("compile", e, &log));
             }
             let mut size = 0usize;
             sys::nvrtcGetCUBINSize(program.0, &mut size)
                 .result()
-                .map_err(|e| fail("CUBIN size", e))?;
+                .map_err(|e| fail("CUBIN size", e, ""))?;
             let mut cubin = vec![0u8; size];
             sys::nvrtcGetCUBIN(program.0, cubin.as_mut_ptr().cast())
                 .result()
-                .map_err(|e| fail("CUBIN", e))?;
+                .map_err(|e| fail("CUBIN", e, ""))?;
             Ok(cubin)
         }
     }
@@ -231,18 +232,6 @@ mod cuda {
         fn drop(&mut self) {
             // SAFETY: created by `create_program` and destroyed only here.
             let _ = unsafe { cudarc::nvrtc::result::destroy_program(self.0) };
-        }
-    }
-
-    impl GpuError {
-        fn with_log(self, log: &str) -> Self {
-            match self {
-                GpuError::Nvrtc { arch, message } if !log.trim().is_empty() => GpuError::Nvrtc {
-                    arch,
-                    message: format!("{message}\n{}", log.trim_end()),
-                },
-                other => other,
-            }
         }
     }
 
@@ -260,7 +249,7 @@ mod cuda {
         let module = match machine_code {
             Ok(module) => module,
             Err(e) => {
-                tracing::info!("continuum kernel: no machine code for this GPU ({e}); loading PTX");
+                tracing::warn!("continuum kernel: no machine code for this GPU ({e}); loading PTX");
                 ctx.load_module(compile(inputs)?)?
             }
         };
