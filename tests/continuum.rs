@@ -7,10 +7,10 @@ use actors::continuum::model::{ForwardModel, ModelKind, ModelSpec};
 use actors::continuum::mppi::{Mppi, MppiParams, Task};
 use actors::continuum::robot::RobotParams;
 use actors::continuum::robot::{Actuators, tip};
-use actors::continuum::seeded;
 use actors::continuum::solver::{Method, solve};
 use actors::continuum::train::Sample;
 use actors::continuum::train::{TrainConfig, train};
+use actors::continuum::{Rng, seeded};
 use runtime_core::actor::gaussian;
 use std::sync::OnceLock;
 
@@ -53,6 +53,9 @@ fn solvers_are_accurate_with_fourth_order_convergence() {
 struct Trained {
     samples: Vec<Sample>,
     weights: Weights,
+    /// The random state the ANODE's training started from, and the points it drew.
+    flow_draws: Rng,
+    points: Vec<usize>,
 }
 
 /// One ANODE, trained once from 25 points of a 3000-sample recording, shared by the tests.
@@ -72,6 +75,7 @@ fn trained() -> &'static Trained {
             iterations: 3000,
             ..TrainConfig::default()
         };
+        let flow_draws = rng.clone();
         let (weights, report) = train(
             &ModelSpec::paper(ModelKind::Anode),
             &samples,
@@ -82,8 +86,45 @@ fn trained() -> &'static Trained {
         )
         .expect("training");
         assert_eq!(report.samples, (22, 3), "25 points, 3 held out");
-        Trained { samples, weights }
+        Trained {
+            samples,
+            weights,
+            flow_draws,
+            points: report.points,
+        }
     })
+}
+
+#[test]
+fn a_node_from_the_anodes_random_state_fits_the_same_points() {
+    let t = trained();
+    let mut points = t.points.clone();
+    points.sort_unstable();
+    points.dedup();
+    assert_eq!(points.len(), 25, "25 distinct samples");
+    let config = TrainConfig {
+        iterations: 200,
+        ..TrainConfig::default()
+    };
+    let node = ModelSpec::paper(ModelKind::Node);
+    let (weights, report) = train(
+        &node,
+        &t.samples,
+        &config,
+        &mut t.flow_draws.clone(),
+        1,
+        |_, _, _| {},
+    )
+    .expect("training");
+    assert_eq!(
+        report.points, t.points,
+        "the ANODE's points, held-out ones first"
+    );
+    assert_eq!(weights.spec.state_dim(), 3);
+    // From another random state, other points.
+    let (_, other) =
+        train(&node, &t.samples, &config, &mut seeded(99), 1, |_, _, _| {}).expect("training");
+    assert_ne!(other.points, t.points);
 }
 
 #[test]

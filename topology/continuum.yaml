@@ -7,7 +7,7 @@
 #    experiments: 10 static targets (Table 1), square, circle, triangle, eight and helix, three
 #    trials each (Table 2, plus the circle with full ANODE rollouts), the helix with obstacles
 #    near the workspace border, and the ablation seen/unseen × open/closed loop × ANODE/MLP/NARX,
-#    five trials each (Table 3); 4. the tables, next to the paper's numbers. Deterministic
+#    five trials each (Table 3), with the appendix's NODE (the ANODE with p = 0); 4. the tables, next to the paper's numbers. Deterministic
 #    (simulated time): the same seed gives the same run. topology/continuum_quick.yaml is the
 #    same study in miniature.
 name: continuum
@@ -28,6 +28,7 @@ actors:
         - { kind: anode }
         - { kind: mlp }
         - { kind: narx }
+        - { kind: node }         # the ANODE without augmented dimensions (appendix §6)
       # The paper's weights and bounds (docs/continuum.md); the obstacle penalty starts 1 mm
       # before the 10 mm the study scores, a margin for the camera noise and the model error.
       mppi: { samples: 500, horizon: 10, lambda: 1.0, obstacle_radius_m: 0.011 }
@@ -71,6 +72,13 @@ actors:
         - { label: RNN-O, table: ablation, scenario: unseen_eight, model: narx, closed_loop: false, trials: 5 }
         - { label: ANODE-C, table: ablation, scenario: unseen_eight, model: anode, trials: 5 }
         - { label: ANODE-O, table: ablation, scenario: unseen_eight, model: anode, closed_loop: false, trials: 5 }
+        # The appendix's NODE against the ANODE (§6: "a slight decrease in performance,
+        # particularly in open-loop scenarios with previously unseen conditions"); the NODE is
+        # fitted to the ANODE's 25 points. Last, so that every row above is drawn as before.
+        - { label: NODE-C, table: ablation, scenario: seen_eight, model: node, trials: 5 }
+        - { label: NODE-O, table: ablation, scenario: seen_eight, model: node, closed_loop: false, trials: 5 }
+        - { label: NODE-C, table: ablation, scenario: unseen_eight, model: node, trials: 5 }
+        - { label: NODE-O, table: ablation, scenario: unseen_eight, model: node, closed_loop: false, trials: 5 }
 
 connections:
   - robot.tip -> camera.truth

@@ -1,8 +1,8 @@
 //! How good is each forward model of the continuum study, and how good could any model be?
 //!
 //! Records demonstrations as the study does (9100 samples at 15 Hz, rods within ±3 mm, camera
-//! noise 0.1 mm), trains the ANODE (25 points), the MLP and the NARX (all of them) with the
-//! study's settings, and compares each with the robot's exact kinematics:
+//! noise 0.1 mm), trains the ANODE and the NODE (the same 25 points), the MLP and the NARX (all
+//! of them) with the study's settings, and compares each with the robot's exact kinematics:
 //!
 //! - **fit**: RMS tip error over a 5 × 5 × 5 grid of rod inputs filling the demonstration box
 //!   (±3 mm) and its inner two thirds (±2 mm, where the seen eight lies);
@@ -177,18 +177,30 @@ fn main() {
         );
     };
     row("exact kinematics", &mut |_: &V3, u: &V3| tip(&robot, u));
-    for kind in [ModelKind::Anode, ModelKind::Mlp, ModelKind::Narx] {
+    // As the study's trainer: the NODE starts from the ANODE's random state (the same points).
+    let flow_draws = rng.clone();
+    for kind in [
+        ModelKind::Anode,
+        ModelKind::Mlp,
+        ModelKind::Narx,
+        ModelKind::Node,
+    ] {
         // The study's settings (topology/continuum.yaml).
         let config = TrainConfig {
-            iterations: if kind == ModelKind::Anode { 9000 } else { 6000 },
+            iterations: if kind.is_flow() { 9000 } else { 6000 },
             ..TrainConfig::default()
         };
         let started = std::time::Instant::now();
+        let mut node_draws = flow_draws.clone();
         let trained = train(
             &ModelSpec::paper(kind),
             &demos,
             &config,
-            &mut rng,
+            if kind == ModelKind::Node {
+                &mut node_draws
+            } else {
+                &mut rng
+            },
             1,
             |_, _, _| {},
         );

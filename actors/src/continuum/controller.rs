@@ -110,7 +110,7 @@ impl Controller {
     fn publish_status(&mut self) -> Result<(), ActorError> {
         if self.models.take_change() {
             self.status.publish(ModelStatus {
-                versions: self.models.versions::<3>(),
+                versions: self.models.versions::<4>(),
                 refused: self.models.refused(),
                 ..Default::default()
             })?;

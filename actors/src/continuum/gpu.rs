@@ -48,7 +48,7 @@ impl KernelInputs {
         let shape = spec.shape();
         let layers = shape.layers();
         let kind = match spec.kind {
-            ModelKind::Anode => 0,
+            ModelKind::Anode | ModelKind::Node => 0,
             ModelKind::Mlp => 1,
             ModelKind::Narx => 2,
         };

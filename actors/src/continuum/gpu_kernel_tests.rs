@@ -123,6 +123,7 @@ fn specs() -> Vec<ModelSpec> {
             ..ModelSpec::paper(ModelKind::Anode)
         });
     }
+    v.push(ModelSpec::paper(ModelKind::Node));
     v.push(ModelSpec::paper(ModelKind::Mlp));
     v.push(ModelSpec::paper(ModelKind::Narx));
     v

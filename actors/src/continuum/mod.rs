@@ -2,7 +2,7 @@
 //! 25 scattered samples and steered by MPPI (Kasaei et al., `../shared/papers/anode-mppi.txt`).
 //!
 //! Map: [`robot`] (backbone and actuators), [`demos`] (the operator's demonstrations),
-//! [`solver`] (RK4, ABM4), [`mlp`] (networks), [`model`] (ANODE, MLP, NARX: weights and
+//! [`solver`] (RK4, ABM4), [`mlp`] (networks), [`model`] (ANODE, NODE, MLP, NARX: weights and
 //! batched inference; [`gpu`] runs it on an NVIDIA GPU with the `cuda` feature), [`train`]
 //! (candle training), [`mppi`] (the controller's optimiser),
 //! [`paths`] (the experiments' references); the actors [`rig`] (plant, camera, operator),
@@ -59,8 +59,10 @@ pub fn register(r: &mut Registry) {
     );
 }
 
-/// A seeded random generator of the kind every function here takes (for tests and benches,
-/// which need not depend on `rand` themselves).
-pub fn seeded(seed: u64) -> rand_chacha::ChaCha8Rng {
+/// The random generator every function here takes.
+pub type Rng = rand_chacha::ChaCha8Rng;
+
+/// A seeded [`Rng`] (for tests and benches, which need not depend on `rand` themselves).
+pub fn seeded(seed: u64) -> Rng {
     rand::SeedableRng::seed_from_u64(seed)
 }

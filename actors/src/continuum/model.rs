@@ -1,6 +1,6 @@
 //! The learned forward models of the robot, their weights files, and their batched inference.
 //!
-//! Three kinds share one interface ([`ForwardModel::predict`]: the tip after input `u` from tip
+//! Four kinds share one interface ([`ForwardModel::predict`]: the tip after input `u` from tip
 //! `x`) so that the controller and the study treat them alike:
 //!
 //! - **ANODE** (the paper's model): the tip is the end of a flow in an augmented space,
@@ -9,6 +9,8 @@
 //!   the Cosserat model (`x = r(ℓ)`, appendix eq. 12): a smooth field integrated from the base,
 //!   so one field explains all inputs and the map from `u` to `x` extrapolates smoothly.
 //!   Integrated by ABM4 or RK4 ([`super::solver`]).
+//! - **NODE**: the same flow without the augmented dimensions (`p = 0`, `z ∈ ℝ³`), the
+//!   comparison of the paper's appendix §6.
 //! - **MLP** (the paper's FNN): `x = g(ũ)`, a static map.
 //! - **NARX**: `x_{t+1} = g(x̃_t, ũ_t)`, one step of the recorded dynamics.
 //!
@@ -39,6 +41,8 @@ pub enum ModelKind {
     Mlp,
     /// Recurrent `(x_t, u_t) → x_{t+1}`.
     Narx,
+    /// Neural ODE: the ANODE's flow in the tip's own three dimensions (`p = 0`).
+    Node,
 }
 
 impl ModelKind {
@@ -48,7 +52,14 @@ impl ModelKind {
             ModelKind::Anode => "anode",
             ModelKind::Mlp => "mlp",
             ModelKind::Narx => "narx",
+            ModelKind::Node => "node",
         }
+    }
+
+    /// Whether the tip is the end of a flow (ANODE, NODE): fitted to a few points, solved by
+    /// [`Method`].
+    pub fn is_flow(self) -> bool {
+        matches!(self, ModelKind::Anode | ModelKind::Node)
     }
 }
 
@@ -61,13 +72,13 @@ pub struct ModelSpec {
     /// Hidden layer widths (the paper: 64, 32, 16).
     #[serde(default = "d::hidden")]
     pub hidden: Vec<usize>,
-    /// ANODE: augmented dimensions p (the paper: 64).
-    #[serde(default = "d::augment")]
-    pub augment: usize,
-    /// ANODE: the solver.
+    /// ANODE: augmented dimensions p (absent: the paper's 64); NODE: none (absent or 0).
+    #[serde(default)]
+    pub augment: Option<usize>,
+    /// ANODE, NODE: the solver.
     #[serde(default = "d::method")]
     pub method: Method,
-    /// ANODE: solver steps over the unit interval.
+    /// ANODE, NODE: solver steps over the unit interval.
     #[serde(default = "d::steps")]
     pub steps: usize,
 }
@@ -77,9 +88,7 @@ mod d {
     pub fn hidden() -> Vec<usize> {
         vec![64, 32, 16]
     }
-    pub fn augment() -> usize {
-        64
-    }
+    pub const AUGMENT: usize = 64;
     pub fn method() -> Method {
         Method::Abm4
     }
@@ -94,24 +103,29 @@ impl ModelSpec {
         Self {
             kind,
             hidden: d::hidden(),
-            augment: d::augment(),
+            augment: None,
             method: d::method(),
             steps: d::steps(),
         }
     }
 
-    /// Width of the ODE state (3 + p) for the ANODE; 3 otherwise.
-    pub fn state_dim(&self) -> usize {
+    /// Augmented dimensions p: the ANODE's (default 64), 0 for every other kind.
+    pub fn augment(&self) -> usize {
         match self.kind {
-            ModelKind::Anode => 3 + self.augment,
-            _ => 3,
+            ModelKind::Anode => self.augment.unwrap_or(d::AUGMENT),
+            _ => 0,
         }
+    }
+
+    /// Width of the flow's state (3 + p) for the ANODE and NODE; 3 otherwise.
+    pub fn state_dim(&self) -> usize {
+        3 + self.augment()
     }
 
     /// The network's shape.
     pub fn shape(&self) -> MlpShape {
         let (input, output) = match self.kind {
-            ModelKind::Anode => (self.state_dim() + 3, self.state_dim()),
+            ModelKind::Anode | ModelKind::Node => (self.state_dim() + 3, self.state_dim()),
             ModelKind::Mlp => (3, 3),
             ModelKind::Narx => (6, 3),
         };
@@ -128,7 +142,13 @@ impl ModelSpec {
         match self.kind {
             ModelKind::Anode => format!(
                 "anode-p{}-{}-{}x{}",
-                self.augment,
+                self.augment(),
+                hidden.join("x"),
+                self.method.name(),
+                self.steps
+            ),
+            ModelKind::Node => format!(
+                "node-{}-{}x{}",
                 hidden.join("x"),
                 self.method.name(),
                 self.steps
@@ -145,9 +165,16 @@ impl ModelSpec {
         {
             return Err("hidden: 1..=6 layers of 1..=256 units".into());
         }
-        if self.kind == ModelKind::Anode && (self.augment > 128 || !(1..=64).contains(&self.steps))
-        {
-            return Err("anode: augment ≤ 128 and steps in 1..=64".into());
+        if self.kind == ModelKind::Anode && self.augment() > 128 {
+            return Err("anode: augment ≤ 128".into());
+        }
+        if self.kind == ModelKind::Node && self.augment.is_some_and(|p| p > 0) {
+            return Err(
+                "node: no augmented dimensions (augment 0 or absent; kind: anode has them)".into(),
+            );
+        }
+        if self.kind.is_flow() && !(1..=64).contains(&self.steps) {
+            return Err(format!("{}: steps in 1..=64", self.kind.name()));
         }
         Ok(())
     }
@@ -427,7 +454,7 @@ impl ForwardModel {
         let mut net = Mlp::from_tensors(&weights.tensors, "net", &shape)?;
         let width = padded(spec.state_dim());
         let mut input_rows = Vec::new();
-        if spec.kind == ModelKind::Anode {
+        if spec.kind.is_flow() {
             let first = &net.layers[0];
             let n = first.output;
             let state = spec.state_dim();
@@ -489,7 +516,7 @@ impl ForwardModel {
     /// Network evaluations per predicted row.
     pub fn evaluations_per_row(&self) -> usize {
         match self.spec.kind {
-            ModelKind::Anode => self.spec.method.evaluations(self.spec.steps),
+            ModelKind::Anode | ModelKind::Node => self.spec.method.evaluations(self.spec.steps),
             _ => 1,
         }
     }
@@ -523,7 +550,7 @@ impl ForwardModel {
             );
             let o = &mut out[3 * start..3 * (start + n)];
             match self.spec.kind {
-                ModelKind::Anode => self.anode_chunk(n, u_c, o),
+                ModelKind::Anode | ModelKind::Node => self.anode_chunk(n, u_c, o),
                 ModelKind::Mlp | ModelKind::Narx => self.mlp_chunk(n, x_c, u_c, o),
             }
             start += n;

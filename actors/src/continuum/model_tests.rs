@@ -60,11 +60,16 @@ fn candle_anode(w: &Weights, u: &[[f32; 3]]) -> Vec<[f32; 3]> {
 
 #[test]
 fn batched_anode_matches_the_training_solver_for_both_methods() {
-    for (method, steps) in [(Method::Abm4, 6), (Method::Rk4, 3), (Method::Abm4, 2)] {
+    for (kind, method, steps) in [
+        (ModelKind::Anode, Method::Abm4, 6),
+        (ModelKind::Anode, Method::Rk4, 3),
+        (ModelKind::Anode, Method::Abm4, 2),
+        (ModelKind::Node, Method::Abm4, 4),
+    ] {
         let spec = ModelSpec {
             method,
             steps,
-            ..ModelSpec::paper(ModelKind::Anode)
+            ..ModelSpec::paper(kind)
         };
         let w = random_weights(&spec, 4);
         // More rows than one chunk, so chunking is exercised.
@@ -88,7 +93,7 @@ fn batched_anode_matches_the_training_solver_for_both_methods() {
                 let got = out[3 * r + i];
                 assert!(
                     (got - want[i]).abs() < 2e-5,
-                    "{method:?} row {r} axis {i}: {got} vs {}",
+                    "{kind:?} {method:?} row {r} axis {i}: {got} vs {}",
                     want[i]
                 );
             }
@@ -163,4 +168,36 @@ fn jacobian_of_a_static_model_matches_its_differences() {
             );
         }
     }
+}
+
+#[test]
+fn the_node_is_the_flow_without_augmented_dimensions() {
+    let node = ModelSpec::paper(ModelKind::Node);
+    assert_eq!(node.state_dim(), 3);
+    assert_eq!(node.shape().input, 6);
+    assert_eq!(node.architecture(), "node-64x32x16-abm4x4");
+    assert!(node.check().is_ok());
+    let anode = ModelSpec::paper(ModelKind::Anode);
+    assert_eq!(anode.state_dim(), 67);
+    assert_eq!(anode.architecture(), "anode-p64-64x32x16-abm4x4");
+    // Augmented dimensions on a NODE are a contradiction, refused with the reason.
+    let bad = ModelSpec {
+        augment: Some(8),
+        ..node.clone()
+    };
+    assert!(bad.check().expect_err("augment").contains("node"));
+    assert!(
+        ModelSpec {
+            augment: Some(0),
+            ..node
+        }
+        .check()
+        .is_ok()
+    );
+    // A NODE's weights are not an ANODE's.
+    let w = random_weights(&ModelSpec::paper(ModelKind::Node), 3);
+    let bytes = w.to_safetensors().expect("bytes");
+    assert!(Weights::from_safetensors(&bytes, &anode).is_err());
+    let back = Weights::from_safetensors(&bytes, &ModelSpec::paper(ModelKind::Node)).expect("own");
+    assert_eq!(back.spec.kind, ModelKind::Node);
 }

@@ -55,10 +55,11 @@ runtime_core::message! {
 }
 
 /// The models, in the order [`EpisodeSetup::model`] and [`ModelStatus::versions`] use.
-pub const MODEL_KINDS: [super::model::ModelKind; 3] = [
+pub const MODEL_KINDS: [super::model::ModelKind; 4] = [
     super::model::ModelKind::Anode,
     super::model::ModelKind::Mlp,
     super::model::ModelKind::Narx,
+    super::model::ModelKind::Node,
 ];
 
 runtime_core::message! {
@@ -66,7 +67,7 @@ runtime_core::message! {
     pub struct ModelStatus = "continuum.ModelStatus" {
         pub header: Header,
         /// Version per model, in [`MODEL_KINDS`] order.
-        pub versions: [u64; 3],
+        pub versions: [u64; 4],
         /// Weight offers refused so far.
         pub refused: u64,
     }

@@ -278,9 +278,14 @@ pub fn tables(sets: &[SetResult]) -> String {
         .filter(|r| r.table == Table::Ablation && !r.episodes.is_empty())
         .collect();
     if !ablation.is_empty() {
+        let node = if ablation.iter().any(|r| r.label.starts_with("NODE")) {
+            "; NODE = the ANODE without augmented dimensions (appendix §6, no table in the paper)"
+        } else {
+            ""
+        };
         let _ = writeln!(
             s,
-            "Table 3: ablation — seen (x–y eight in the demonstration space) / unseen (3-D eight over the feasible space); -C closed loop (MPPI), -O open loop (J⁺); RNN = NARX\n\n| | {}",
+            "Table 3: ablation — seen (x–y eight in the demonstration space) / unseen (3-D eight over the feasible space); -C closed loop (MPPI), -O open loop (J⁺); RNN = NARX{node}\n\n| | {}",
             &header[4..]
         );
         for seen in [true, false] {

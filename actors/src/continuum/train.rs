@@ -135,6 +135,9 @@ pub struct TrainReport {
     pub iterations: usize,
     /// Held-out RMS tip error at the best step, m.
     pub validation_rmse_m: f64,
+    /// The flows' (ANODE, NODE) points: indices into the samples, held out first; empty for
+    /// the models fitted to every sample.
+    pub points: Vec<usize>,
 }
 
 /// Why training failed.
@@ -160,7 +163,7 @@ fn rows(v: &[[f64; 3]], offset: &[f32; 3], scale: &[f32; 3]) -> Vec<f32> {
 /// The model's normalised prediction for normalised inputs `input` (`[batch, in]`).
 fn forward(spec: &ModelSpec, net: &CandleMlp, input: &Tensor) -> candle_core::Result<Tensor> {
     match spec.kind {
-        ModelKind::Anode => {
+        ModelKind::Anode | ModelKind::Node => {
             let batch = input.dim(0)?;
             let z0 = Tensor::zeros((batch, spec.state_dim()), DType::F32, &Device::Cpu)?;
             let z1 = solver::solve(
@@ -189,7 +192,9 @@ pub fn train(
 ) -> Result<(Weights, TrainReport), TrainError> {
     // Inputs and targets of every usable example, in physical units.
     let (inputs, targets): (Vec<Vec<[f64; 3]>>, Vec<[f64; 3]>) = match spec.kind {
-        ModelKind::Anode | ModelKind::Mlp => samples.iter().map(|s| (vec![s.u], s.x)).unzip(),
+        ModelKind::Anode | ModelKind::Node | ModelKind::Mlp => {
+            samples.iter().map(|s| (vec![s.u], s.x)).unzip()
+        }
         ModelKind::Narx => samples
             .windows(2)
             .map(|w| (vec![w[0].x, w[0].u], w[1].x))
@@ -202,7 +207,7 @@ pub fn train(
     for i in (1..order.len()).rev() {
         order.swap(i, rng.random_range(0..=i));
     }
-    let (fit, held): (Vec<usize>, Vec<usize>) = if spec.kind == ModelKind::Anode {
+    let (fit, held): (Vec<usize>, Vec<usize>) = if spec.kind.is_flow() {
         if order.len() < config.points {
             return Err(TrainError::Data(format!(
                 "{} samples, fewer than the {} points asked for",
@@ -251,11 +256,7 @@ pub fn train(
             )?,
         ))
     };
-    let last_scale = if spec.kind == ModelKind::Anode {
-        0.1
-    } else {
-        1.0
-    };
+    let last_scale = if spec.kind.is_flow() { 0.1 } else { 1.0 };
     let net = CandleMlp::new(&spec.shape(), rng, last_scale)?;
     let mut opt = candle_nn::AdamW::new(
         net.vars(),
@@ -335,6 +336,11 @@ pub fn train(
             best,
             iterations: step,
             validation_rmse_m: (sq / held.len() as f64).sqrt(),
+            points: if spec.kind.is_flow() {
+                held.iter().chain(&fit).copied().collect()
+            } else {
+                Vec::new()
+            },
         },
     ))
 }

@@ -3,8 +3,9 @@
 //! **Recording.** While the study collects, each new camera observation is paired with the
 //! encoders of that moment (a sample `(u, x)` at the camera's 15 Hz).
 //!
-//! **Training** runs when the study bumps `train_request`: the ANODE from `anode.points`
-//! random samples, MLP and NARX from all of them ([`super::train`]). Each model's weights are
+//! **Training** runs when the study bumps `train_request`: the ANODE (and the NODE, if listed:
+//! the same points) from `anode.points` random samples, MLP and NARX from all of them
+//! ([`super::train`]). Each model's weights are
 //! saved as `<out_dir>/<model>.safetensors` (if set) and published as a weights blob. In
 //! deterministic mode a run's duration is modelled as `Σ steps × cost_per_step_us`; the weights
 //! themselves are deterministic too (seeded draws, initialisation and shuffling).
@@ -18,7 +19,7 @@ use runtime_core::{
 };
 use serde::Deserialize;
 
-use super::model::{ModelKind, ModelSpec};
+use super::model::ModelSpec;
 use super::msgs::{EpisodeSetup, Phase};
 use super::train::{Sample, TrainConfig, train};
 
@@ -28,7 +29,7 @@ use super::train::{Sample, TrainConfig, train};
 pub struct TrainerParams {
     /// The models to train.
     pub models: Vec<ModelSpec>,
-    /// Settings for the ANODE.
+    /// Settings for the ANODE and the NODE.
     #[serde(default)]
     pub anode: TrainConfig,
     /// Settings for the MLP and the NARX.
@@ -107,9 +108,24 @@ impl Trainer {
             self.p.models.len()
         );
         let mut steps = 0;
+        // The flows (ANODE, NODE) start from the same random state, so they are fitted to the
+        // same points; the other models draw on from the context's stream as before.
+        let mut flow_draws: Option<super::Rng> = None;
         for spec in self.p.models.clone() {
+            let mut own;
+            let rng = match (&flow_draws, spec.kind.is_flow()) {
+                (Some(first), true) => {
+                    own = first.clone();
+                    &mut own
+                }
+                (None, true) => {
+                    flow_draws = Some(ctx.rng().clone());
+                    ctx.rng()
+                }
+                (_, false) => ctx.rng(),
+            };
             let config = match spec.kind {
-                ModelKind::Anode => &self.p.anode,
+                k if k.is_flow() => &self.p.anode,
                 _ => &self.p.baselines,
             };
             let name = spec.kind.name();
@@ -118,7 +134,7 @@ impl Trainer {
                 &spec,
                 &self.samples,
                 config,
-                ctx.rng(),
+                rng,
                 version,
                 |step, loss, held| {
                     if step % (config.validate_every * 20) == 0 {
