@@ -9,7 +9,7 @@ use actors::continuum::robot::RobotParams;
 use actors::continuum::robot::{Actuators, tip};
 use actors::continuum::solver::{Method, solve};
 use actors::continuum::train::Sample;
-use actors::continuum::train::{TrainConfig, train};
+use actors::continuum::train::{Draws, TrainConfig, train};
 use actors::continuum::{Rng, seeded};
 use runtime_core::actor::gaussian;
 use std::sync::OnceLock;
@@ -53,8 +53,8 @@ fn solvers_are_accurate_with_fourth_order_convergence() {
 struct Trained {
     samples: Vec<Sample>,
     weights: Weights,
-    /// The random state the ANODE's training started from, and the points it drew.
-    flow_draws: Rng,
+    /// The random state [`Draws`] gives a NODE trained after the ANODE, and the ANODE's points.
+    node_draws: Rng,
     points: Vec<usize>,
 }
 
@@ -75,7 +75,11 @@ fn trained() -> &'static Trained {
             iterations: 3000,
             ..TrainConfig::default()
         };
-        let flow_draws = rng.clone();
+        let mut draws = Draws::default();
+        assert!(
+            draws.private(ModelKind::Anode, &rng).is_none(),
+            "the first flow draws from the stream"
+        );
         let (weights, report) = train(
             &ModelSpec::paper(ModelKind::Anode),
             &samples,
@@ -86,10 +90,17 @@ fn trained() -> &'static Trained {
         )
         .expect("training");
         assert_eq!(report.samples, (22, 3), "25 points, 3 held out");
+        assert!(
+            draws.private(ModelKind::Mlp, &rng).is_none(),
+            "a baseline draws on"
+        );
+        let node_draws = draws
+            .private(ModelKind::Node, &rng)
+            .expect("a later flow gets a private state");
         Trained {
             samples,
             weights,
-            flow_draws,
+            node_draws,
             points: report.points,
         }
     })
@@ -111,7 +122,7 @@ fn a_node_from_the_anodes_random_state_fits_the_same_points() {
         &node,
         &t.samples,
         &config,
-        &mut t.flow_draws.clone(),
+        &mut t.node_draws.clone(),
         1,
         |_, _, _| {},
     )

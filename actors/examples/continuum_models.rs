@@ -24,7 +24,7 @@ use actors::continuum::mppi::{MppiParams, open_loop_step};
 use actors::continuum::paths::{Scenario, reach};
 use actors::continuum::robot::{Actuators, RobotParams, V3, tip};
 use actors::continuum::seeded;
-use actors::continuum::train::{TrainConfig, train};
+use actors::continuum::train::{Draws, TrainConfig, train};
 
 /// A forward model as the controller sees it: tip from (last tip, rods).
 type Kinematics<'a> = dyn FnMut(&V3, &V3) -> V3 + 'a;
@@ -178,7 +178,7 @@ fn main() {
     };
     row("exact kinematics", &mut |_: &V3, u: &V3| tip(&robot, u));
     // As the study's trainer: the NODE starts from the ANODE's random state (the same points).
-    let flow_draws = rng.clone();
+    let mut draws = Draws::default();
     for kind in [
         ModelKind::Anode,
         ModelKind::Mlp,
@@ -191,16 +191,12 @@ fn main() {
             ..TrainConfig::default()
         };
         let started = std::time::Instant::now();
-        let mut node_draws = flow_draws.clone();
+        let mut private = draws.private(kind, &rng);
         let trained = train(
             &ModelSpec::paper(kind),
             &demos,
             &config,
-            if kind == ModelKind::Node {
-                &mut node_draws
-            } else {
-                &mut rng
-            },
+            private.as_mut().unwrap_or(&mut rng),
             1,
             |_, _, _| {},
         );

@@ -23,6 +23,30 @@ use super::mlp::CandleMlp;
 use super::model::{ModelKind, ModelSpec, Normalisation, Weights};
 use super::solver;
 
+/// The random states for training several models from one stream: every flow (ANODE, NODE)
+/// starts from the state the first of them started from, so all are fitted to the same points;
+/// the other models draw on from the stream, as they would without the later flows.
+#[derive(Debug, Default)]
+pub struct Draws {
+    first_flow: Option<super::Rng>,
+}
+
+impl Draws {
+    /// A private copy of the state `kind` starts from, or `None` where it draws from `stream`.
+    pub fn private(&mut self, kind: ModelKind, stream: &super::Rng) -> Option<super::Rng> {
+        if !kind.is_flow() {
+            return None;
+        }
+        match &self.first_flow {
+            Some(first) => Some(first.clone()),
+            None => {
+                self.first_flow = Some(stream.clone());
+                None
+            }
+        }
+    }
+}
+
 /// One recorded demonstration sample: rod displacements (encoders) and the camera's tip.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sample {

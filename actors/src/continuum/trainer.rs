@@ -21,7 +21,7 @@ use serde::Deserialize;
 
 use super::model::ModelSpec;
 use super::msgs::{EpisodeSetup, Phase};
-use super::train::{Sample, TrainConfig, train};
+use super::train::{Draws, Sample, TrainConfig, train};
 
 /// Parameters of [`Trainer`].
 #[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
@@ -108,25 +108,17 @@ impl Trainer {
             self.p.models.len()
         );
         let mut steps = 0;
-        // The flows (ANODE, NODE) start from the same random state, so they are fitted to the
-        // same points; the other models draw on from the context's stream as before.
-        let mut flow_draws: Option<super::Rng> = None;
+        let mut draws = Draws::default();
         for spec in self.p.models.clone() {
-            let mut own;
-            let rng = match (&flow_draws, spec.kind.is_flow()) {
-                (Some(first), true) => {
-                    own = first.clone();
-                    &mut own
-                }
-                (None, true) => {
-                    flow_draws = Some(ctx.rng().clone());
-                    ctx.rng()
-                }
-                (_, false) => ctx.rng(),
+            let mut private = draws.private(spec.kind, ctx.rng());
+            let rng = match private.as_mut() {
+                Some(r) => r,
+                None => ctx.rng(),
             };
-            let config = match spec.kind {
-                k if k.is_flow() => &self.p.anode,
-                _ => &self.p.baselines,
+            let config = if spec.kind.is_flow() {
+                &self.p.anode
+            } else {
+                &self.p.baselines
             };
             let name = spec.kind.name();
             let started = std::time::Instant::now();
