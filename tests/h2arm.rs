@@ -3,7 +3,7 @@
 use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
-use actors::h2arm::gru::{GruInference, ModelSpec, OutputKind, Weights};
+use actors::h2arm::gru::{self, ModelSpec, OutputKind, Weights};
 use actors::h2arm::msgs::{BlobObservation, EpisodeSetup, Phase};
 use actors::h2arm::task::error_of;
 use runtime_core::exec::{RunOptions, RunReport, StopReason, sim};
@@ -155,7 +155,7 @@ fn the_cloned_policy_reproduces_the_teachers_actions() {
         output: OutputKind::Cartesian,
     };
     let weights = Weights::from_safetensors(&blob.bytes[12..], &spec).expect("valid weights");
-    let mut policy = GruInference::new(&spec, weights);
+    let mut policy = gru::engine(&weights).expect("engine");
     // The teacher's decisions during collection: the observation of a step and the command
     // the tracker sent 1 ms later, grouped by episode.
     let setups = run.probe.messages::<EpisodeSetup>("study", "setup");
@@ -201,7 +201,7 @@ fn the_cloned_policy_reproduces_the_teachers_actions() {
             })
             .collect();
         let mut out = [0.0; 3];
-        policy.forward(&regressor, &mut out);
+        policy.forward(&regressor, &mut out).expect("forward");
         for k in 0..3 {
             sq_err += (out[k] - eta[k]).powi(2);
             sq_act += eta[k].powi(2);

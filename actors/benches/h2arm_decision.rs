@@ -9,7 +9,7 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use actors::h2arm::bsp::belief::{PlannerConfig, plan};
-use actors::h2arm::gru::{CandleGru, GruInference, ModelSpec, Normalisation, OutputKind};
+use actors::h2arm::gru::{self, ModelSpec, OutputKind};
 use rand::SeedableRng;
 
 fn time<F: FnMut()>(mut f: F, iters: usize) -> f64 {
@@ -58,12 +58,17 @@ fn main() {
             regressor: 3,
             output,
         };
-        let net = CandleGru::new(&spec, &mut rng, &Normalisation::identity(spec.output_dim()))
+        let net = spec
+            .network(&mut rng, &gru::identity(spec.output_dim()))
             .expect("net");
-        let mut engine = GruInference::new(&spec, net.weights(1).expect("weights"));
-        let mut out = [0.0; 7];
+        let mut engine = gru::engine(&spec.weights(&net, 1).expect("weights")).expect("engine");
+        let mut out = vec![0.0; spec.output_dim()];
         let t = time(
-            || engine.forward(black_box(&errors), &mut out),
+            || {
+                engine
+                    .forward(black_box(&errors), &mut out)
+                    .expect("forward")
+            },
             if layers > 2 { 200 } else { 20_000 },
         );
         // As the policy ticks: decide (timed), then prepare the next window (not timed).
@@ -71,11 +76,13 @@ fn main() {
         let mut decisions = Vec::new();
         for i in 0..if layers > 2 { 220 } else { 2_020 } {
             let t0 = Instant::now();
-            engine.forward(black_box(&window), &mut out);
+            engine
+                .forward(black_box(&window), &mut out)
+                .expect("forward");
             if i >= 20 {
                 decisions.push(t0.elapsed().as_secs_f64());
             }
-            engine.prepare_next(&window[1..]);
+            engine.prepare_next(&window[1..]).expect("prepare");
             let last = window[2];
             window.rotate_left(1);
             window[2] = [last[0] * 0.97, last[1] * 0.97, last[2] * 0.98];

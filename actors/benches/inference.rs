@@ -4,7 +4,7 @@
 //! Each figure is the median, over rounds, of the mean time per call within a round (a round
 //! is enough calls to last ~2 ms), after a warm-up. candle runs its best CPU forward: the input
 //! tensor built once and reused, plain tensors (no `Var`, so no graph is recorded), candle-nn's
-//! layers. For the GRUs the training network `CandleGru` (which holds `Var`s) is timed too, and
+//! layers. For the GRUs the training network `GruNet` (which holds `Var`s) is timed too, and
 //! the ratio is against the faster of the two. Every pair is first checked to compute the same
 //! outputs.
 //!
@@ -19,7 +19,7 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use actors::h2arm::gru::{CandleGru, GruInference, ModelSpec, Normalisation, OutputKind};
+use actors::h2arm::gru::{self, GruInference, ModelSpec, OutputKind};
 use actors::nn::reference::{self, CandleGruStack, CandleLstm, CandleMlp};
 use actors::nn::{Activation, LstmInference, LstmSpec, MlpInference, MlpSpec};
 use candle_core::{Device, Tensor};
@@ -78,9 +78,11 @@ fn decision_cycle(engine: &mut GruInference, first: &[[f64; 3]], out: &mut [f64]
     let (mut decide, mut prepare) = (Vec::new(), Vec::new());
     for i in 0..421 {
         let t0 = Instant::now();
-        engine.forward(black_box(&window), out);
+        engine.forward(black_box(&window), out).expect("forward");
         let t1 = Instant::now();
-        engine.prepare_next(black_box(&window[1..]));
+        engine
+            .prepare_next(black_box(&window[1..]))
+            .expect("prepare");
         let t2 = Instant::now();
         if i >= 20 {
             decide.push((t1 - t0).as_secs_f64());
@@ -108,10 +110,11 @@ fn gru_row(name: &str, layers: usize, hidden: usize, output: OutputKind) -> Row 
     };
     let out_dim = spec.output_dim();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let net =
-        CandleGru::new(&spec, &mut rng, &Normalisation::identity(out_dim)).expect("training net");
-    let weights = net.weights(1).expect("weights");
-    let bytes = weights.to_safetensors(&spec).expect("serialise");
+    let net = spec
+        .network(&mut rng, &gru::identity(out_dim))
+        .expect("training net");
+    let weights = spec.weights(&net, 1).expect("weights");
+    let bytes = weights.to_safetensors().expect("serialise");
     let sizes = LstmSpec {
         input: 3,
         hidden,
@@ -119,7 +122,7 @@ fn gru_row(name: &str, layers: usize, hidden: usize, output: OutputKind) -> Row 
         output: out_dim,
     };
     let stack = CandleGruStack::from_safetensors(&bytes, &sizes).expect("candle-nn net");
-    let mut engine = GruInference::new(&spec, weights);
+    let mut engine = gru::engine(&weights).expect("engine");
     let errors = [
         [0.09, -0.07, 0.13],
         [0.08, -0.06, 0.12],
@@ -128,21 +131,25 @@ fn gru_row(name: &str, layers: usize, hidden: usize, output: OutputKind) -> Row 
     let flat: Vec<f32> = errors.iter().flatten().map(|v| *v as f32).collect();
     let x = Tensor::from_slice(&flat, (1, 3, 3), &Device::Cpu).expect("x");
     let mut out = vec![0.0f64; out_dim];
-    engine.forward(&errors, &mut out);
+    engine.forward(&errors, &mut out).expect("forward");
     let ours: Vec<f32> = out.iter().map(|v| *v as f32).collect();
     assert_same(&ours, &to_vec(stack.forward(&x)), name);
     assert_same(&ours, &to_vec(net.forward(&x)), name);
     // A decision on a prepared window computes the same bits.
-    engine.prepare_next(&errors[1..]);
+    engine.prepare_next(&errors[1..]).expect("prepare");
     let mut prepared = vec![0.0f64; out_dim];
-    engine.forward(&errors, &mut prepared);
+    engine.forward(&errors, &mut prepared).expect("forward");
     assert_eq!(prepared, out, "{name}: prepared window");
     let cycle = decision_cycle(&mut engine, &errors, &mut prepared);
     // The whole window each time: another window's preparation is never used.
-    engine.prepare_next(&[[1.0; 3]; 2]);
+    engine.prepare_next(&[[1.0; 3]; 2]).expect("prepare");
     Row {
         name: name.into(),
-        ours: time(|| engine.forward(black_box(&errors), &mut out)),
+        ours: time(|| {
+            engine
+                .forward(black_box(&errors), &mut out)
+                .expect("forward")
+        }),
         candle_nn: time(|| {
             black_box(stack.forward(black_box(&x)).expect("forward"));
         }),

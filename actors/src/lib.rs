@@ -6,8 +6,8 @@
 //! - [`h2arm`]: the H₂Arm reaching study (BSP teacher, GRU behavioural cloning).
 //! - [`continuum`]: the continuum robot (augmented neural ODE from 25 samples, MPPI control).
 //! - [`fastmath`]: the fast `exp` the networks' activations share.
-//! - [`nn`]: allocation-free LSTM and MLP inference from PyTorch-named safetensors, with
-//!   candle references.
+//! - [`nn`]: the learning library the systems share: layers (MLP, GRU, LSTM) with
+//!   allocation-free inference and candle training, one weights-file type, the training glue.
 //!
 //! [`registry`] returns every kind, as `runtime kinds` lists them.
 

@@ -13,8 +13,9 @@
 //! test suite runs the same source as C++ on the CPU against the CPU path, on machines without
 //! a GPU (`gpu_kernel_tests.rs`).
 
-use super::model::{ModelKind, Weights, WeightsError};
+use super::model::{ModelKind, Weights};
 use super::solver::Method;
+use crate::nn::WeightsError;
 
 /// The kernel's source.
 pub const SOURCE: &str = include_str!("predict.cu");
@@ -57,28 +58,24 @@ impl KernelInputs {
             Method::Abm4 => 1,
         };
         let mut meta = vec![kind, method, spec.steps as i32, layers.len() as i32];
-        meta.push(shape.input as i32);
+        meta.push(shape.input() as i32);
         meta.extend(layers.iter().map(|(_, o)| *o as i32));
         let mut params = Vec::new();
         for (k, (i, o)) in layers.iter().enumerate() {
             for (part, len) in [("weight", i * o), ("bias", *o)] {
-                let name = format!("net.{}.{part}", 2 * k);
-                let values = weights
-                    .tensors
-                    .get(&name)
-                    .filter(|v| v.len() == len)
-                    .ok_or_else(|| WeightsError::Tensor {
-                        name,
-                        problem: format!("missing or not {len} values"),
-                    })?;
-                params.extend_from_slice(values);
+                params.extend_from_slice(weights.tensor(&format!("net.{}.{part}", 2 * k), len)?);
             }
         }
         let n = weights.normalisation()?;
         let mut norm = [0.0f32; 12];
-        for (j, v) in [n.u_offset, n.u_scale, n.x_offset, n.x_scale]
-            .iter()
-            .enumerate()
+        for (j, v) in [
+            &n.input.offset,
+            &n.input.scale,
+            &n.output.offset,
+            &n.output.scale,
+        ]
+        .into_iter()
+        .enumerate()
         {
             norm[3 * j..3 * j + 3].copy_from_slice(v);
         }
@@ -113,7 +110,8 @@ mod cuda {
     use cudarc::nvrtc::{CompileError, CompileOptions, compile_ptx_with_opts};
 
     use super::{KERNEL, KernelInputs, SOURCE};
-    use crate::continuum::model::{ModelKind, Weights, WeightsError};
+    use crate::continuum::model::{ModelKind, Weights};
+    use crate::nn::WeightsError;
 
     /// Why the GPU cannot be used.
     #[derive(Debug, thiserror::Error)]

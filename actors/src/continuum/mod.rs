@@ -19,7 +19,6 @@
 pub mod controller;
 pub mod demos;
 pub mod gpu;
-pub mod mlp;
 pub mod model;
 pub mod mppi;
 pub mod msgs;

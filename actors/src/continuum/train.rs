@@ -15,13 +15,13 @@
 //! weights are kept, and training stops after `patience` measurements without improvement.
 
 use candle_core::{DType, Device, Tensor};
-use candle_nn::Optimizer;
-use rand::RngExt;
 use serde::Deserialize;
 
-use super::mlp::CandleMlp;
-use super::model::{ModelKind, ModelSpec, Normalisation, Weights};
+use super::model::{ModelKind, ModelSpec, Weights, fit_normalisation};
 use super::solver;
+use crate::nn::Trainable;
+use crate::nn::train::{self, Batches, EarlyStopping, Progress};
+use crate::nn::{Affine, MlpNet};
 
 /// The random states for training several models from one stream: every flow (ANODE, NODE)
 /// starts from the state the first of them started from, so all are fitted to the same points;
@@ -178,14 +178,15 @@ pub enum TrainError {
     Diverged(usize),
 }
 
-fn rows(v: &[[f64; 3]], offset: &[f32; 3], scale: &[f32; 3]) -> Vec<f32> {
+/// `v` in network units.
+fn rows(v: &[[f64; 3]], affine: &Affine) -> Vec<f32> {
     v.iter()
-        .flat_map(|s| (0..3).map(move |i| (s[i] as f32 - offset[i]) * scale[i]))
+        .flat_map(|s| (0..3).map(move |i| affine.to_network(i, s[i] as f32)))
         .collect()
 }
 
 /// The model's normalised prediction for normalised inputs `input` (`[batch, in]`).
-fn forward(spec: &ModelSpec, net: &CandleMlp, input: &Tensor) -> candle_core::Result<Tensor> {
+fn forward(spec: &ModelSpec, net: &MlpNet, input: &Tensor) -> candle_core::Result<Tensor> {
     match spec.kind {
         ModelKind::Anode | ModelKind::Node => {
             let batch = input.dim(0)?;
@@ -228,9 +229,7 @@ pub fn train(
         return Err(TrainError::Data(format!("only {} samples", inputs.len())));
     }
     let mut order: Vec<usize> = (0..inputs.len()).collect();
-    for i in (1..order.len()).rev() {
-        order.swap(i, rng.random_range(0..=i));
-    }
+    train::shuffle(&mut order, rng);
     let (fit, held): (Vec<usize>, Vec<usize>) = if spec.kind.is_flow() {
         if order.len() < config.points {
             return Err(TrainError::Data(format!(
@@ -255,65 +254,40 @@ pub fn train(
         .map(|&i| *inputs[i].last().unwrap_or(&[0.0; 3]))
         .collect();
     let xs: Vec<[f64; 3]> = seen.iter().map(|&i| targets[i]).collect();
-    let norm = Normalisation::fit(&us, &xs);
+    let norm = fit_normalisation(&us, &xs);
     let encode = |idx: &[usize]| -> candle_core::Result<(Tensor, Tensor)> {
         let mut input = Vec::new();
         for &i in idx {
             let parts = &inputs[i];
             if parts.len() == 2 {
-                input.extend(rows(&parts[..1], &norm.x_offset, &norm.x_scale));
+                input.extend(rows(&parts[..1], &norm.output));
             }
-            input.extend(rows(
-                &parts[parts.len() - 1..],
-                &norm.u_offset,
-                &norm.u_scale,
-            ));
+            input.extend(rows(&parts[parts.len() - 1..], &norm.input));
         }
         let width = input.len() / idx.len();
         let target: Vec<[f64; 3]> = idx.iter().map(|&i| targets[i]).collect();
         Ok((
             Tensor::from_vec(input, (idx.len(), width), &Device::Cpu)?,
-            Tensor::from_vec(
-                rows(&target, &norm.x_offset, &norm.x_scale),
-                (idx.len(), 3),
-                &Device::Cpu,
-            )?,
+            Tensor::from_vec(rows(&target, &norm.output), (idx.len(), 3), &Device::Cpu)?,
         ))
     };
     let last_scale = if spec.kind.is_flow() { 0.1 } else { 1.0 };
-    let net = CandleMlp::new(&spec.shape(), rng, last_scale)?;
-    let mut opt = candle_nn::AdamW::new(
-        net.vars(),
-        candle_nn::ParamsAdamW {
-            lr: config.learning_rate,
-            weight_decay: config.weight_decay,
-            ..Default::default()
-        },
-    )?;
+    let net = MlpNet::new(&spec.shape(), rng, last_scale)?;
+    let vars = net.vars();
+    let mut opt = train::adam(vars.clone(), config.learning_rate, config.weight_decay)?;
     let (held_in, held_target) = encode(&held)?;
-    let batch = config.batch_size.min(fit.len());
-    let mut best = (f64::INFINITY, 0usize);
-    let mut best_tensors = net.tensors("net")?;
-    let mut since_best = 0;
-    let mut cursor = fit.len();
-    let mut shuffled = fit.clone();
+    let mut batches = Batches::new(fit.clone(), config.batch_size);
+    let mut best = EarlyStopping::new(Some(config.patience)).starting_from(net.tensors()?);
     let mut step = 0;
     let mut running = 0.0;
     while step < config.iterations {
-        if cursor + batch > shuffled.len() {
-            for i in (1..shuffled.len()).rev() {
-                shuffled.swap(i, rng.random_range(0..=i));
-            }
-            cursor = 0;
-        }
-        let (input, target) = encode(&shuffled[cursor..cursor + batch])?;
-        cursor += batch;
+        let (input, target) = encode(batches.next(rng))?;
         let loss = (forward(spec, &net, &input)? - target)?.sqr()?.mean_all()?;
         let value = f64::from(loss.to_scalar::<f32>()?);
         if !value.is_finite() {
             return Err(TrainError::Diverged(step));
         }
-        opt.backward_step(&loss)?;
+        train::step(&mut opt, &vars, &loss, 0.0)?;
         running += value;
         step += 1;
         if step % config.validate_every == 0 || step == config.iterations {
@@ -325,25 +299,19 @@ pub fn train(
             );
             log(step, running / config.validate_every as f64, held_loss);
             running = 0.0;
-            if held_loss < best.0 {
-                best = (held_loss, step);
-                best_tensors = net.tensors("net")?;
-                since_best = 0;
-            } else {
-                since_best += 1;
-                if since_best >= config.patience {
-                    break;
-                }
+            if best.observe(held_loss, step, || net.tensors())? == Progress::Stop {
+                break;
             }
         }
     }
-    net.set_tensors(&best_tensors, "net")?;
+    let best_tensors = best.snapshot.take().unwrap_or_default();
+    net.set_tensors(&best_tensors)?;
     // Held-out RMS error in metres.
     let pred = forward(spec, &net, &held_in)?.to_vec2::<f32>()?;
     let mut sq = 0.0;
     for (r, &i) in held.iter().enumerate() {
         for k in 0..3 {
-            let x = f64::from(pred[r][k] / norm.x_scale[k] + norm.x_offset[k]);
+            let x = f64::from(norm.output.from_network(k, pred[r][k]));
             sq += (x - targets[i][k]).powi(2);
         }
     }
@@ -357,7 +325,7 @@ pub fn train(
         weights,
         TrainReport {
             samples: (fit.len(), held.len()),
-            best,
+            best: best.best,
             iterations: step,
             validation_rmse_m: (sq / held.len() as f64).sqrt(),
             points: if spec.kind.is_flow() {

@@ -1,4 +1,5 @@
-//! Behavioural cloning: fit a [`CandleGru`] to the teacher's successful trajectories.
+//! Behavioural cloning: fit a [`GruNet`] to the teacher's successful trajectories, with the
+//! shared training glue of [`crate::nn::train`].
 //!
 //! Each step of a trajectory pairs the observed error `e(t)` with the teacher's action at that
 //! step (η* for CDL, u* for MDL). The input of a sample is the regressor
@@ -12,11 +13,12 @@
 //! [`load_trajectories`]) to retrain without collecting again.
 
 use candle_core::{Device, Tensor};
-use candle_nn::Optimizer;
-use rand::RngExt;
 
-use super::gru::{CandleGru, ModelSpec, Normalisation, OutputKind, Weights};
+use super::gru::{GruNet, ModelSpec, OutputKind};
 use super::kinematics::MOTORS;
+use crate::nn::Trainable;
+use crate::nn::train::{self, EarlyStopping};
+use crate::nn::{Affine, Normalisation, ScaleForm};
 use runtime_core::actor::gaussian;
 
 /// One step of a teacher trajectory.
@@ -206,34 +208,6 @@ fn with_noise(xs: &[&Vec<[f64; 3]>], sigma: f64, rng: &mut impl rand::Rng) -> Ve
         .collect()
 }
 
-/// One optimiser step on `loss`, its gradient scaled down to global norm `clip` if larger
-/// (`clip` 0: as it is).
-fn step(
-    opt: &mut candle_nn::AdamW,
-    vars: &[candle_core::Var],
-    loss: &Tensor,
-    clip: f64,
-) -> candle_core::Result<()> {
-    let mut grads = loss.backward()?;
-    if clip > 0.0 {
-        let mut sq = 0.0;
-        for v in vars {
-            if let Some(g) = grads.get(v.as_tensor()) {
-                sq += f64::from(g.sqr()?.sum_all()?.to_scalar::<f32>()?);
-            }
-        }
-        let norm = sq.sqrt();
-        if norm > clip {
-            for v in vars {
-                if let Some(g) = grads.remove(v.as_tensor()) {
-                    grads.insert(v.as_tensor(), (g * (clip / norm))?);
-                }
-            }
-        }
-    }
-    opt.step(&grads)
-}
-
 fn targets(ys: &[&Vec<f64>], offset: &[f32], scale: &[f32]) -> candle_core::Result<Tensor> {
     let o = offset.len();
     let flat: Vec<f32> = ys
@@ -255,7 +229,7 @@ pub fn train(
     cfg: &TrainConfig,
     rng: &mut impl rand::Rng,
     mut progress: impl FnMut(usize, f64, f64),
-) -> candle_core::Result<(CandleGru, TrainReport)> {
+) -> candle_core::Result<(GruNet, TrainReport)> {
     let mirrored: Vec<Vec<Step>>;
     let trajectories = if cfg.mirror_x {
         mirrored = trajectories
@@ -301,15 +275,19 @@ pub fn train(
         1.0 / var.sqrt().max(1e-3)
     });
     let norm = Normalisation {
-        input_offset,
-        input_scale,
-        output_scale: scale.clone(),
-        output_offset: offset.clone(),
+        input: Affine {
+            offset: input_offset.to_vec(),
+            scale: input_scale.to_vec(),
+            form: ScaleForm::Gain,
+        },
+        output: Affine {
+            offset: offset.clone(),
+            scale: scale.clone(),
+            form: ScaleForm::Spread,
+        },
     };
     let mut order: Vec<usize> = (0..xs.len()).collect();
-    for i in (1..order.len()).rev() {
-        order.swap(i, rng.random_range(0..=i));
-    }
+    train::shuffle(&mut order, rng);
     let n_val =
         ((xs.len() as f64 * cfg.validation_fraction).round() as usize).clamp(1, xs.len() - 1);
     let (val_idx, train_idx) = order.split_at(n_val);
@@ -322,21 +300,14 @@ pub fn train(
         &offset,
         &scale,
     )?;
-    let net = CandleGru::new(spec, rng, &norm)?;
-    let params = candle_nn::ParamsAdamW {
-        lr: cfg.learning_rate,
-        weight_decay: cfg.weight_decay,
-        ..Default::default()
-    };
+    let net = spec.network(rng, &norm)?;
     let vars = net.vars();
-    let mut opt = candle_nn::AdamW::new(vars.clone(), params)?;
+    let mut opt = train::adam(vars.clone(), cfg.learning_rate, cfg.weight_decay)?;
     let mut train_idx = train_idx.to_vec();
     let (mut first, mut last) = (f64::NAN, f64::NAN);
-    let mut best = (f64::INFINITY, 0, None::<Weights>);
+    let mut best = EarlyStopping::new(None);
     for epoch in 1..=cfg.epochs.max(1) {
-        for i in (1..train_idx.len()).rev() {
-            train_idx.swap(i, rng.random_range(0..=i));
-        }
+        train::shuffle(&mut train_idx, rng);
         let (mut sum, mut batches) = (0.0, 0);
         for batch in train_idx.chunks(cfg.batch_size.max(1)) {
             let batch_x: Vec<_> = batch.iter().map(|&i| &xs[i]).collect();
@@ -352,7 +323,7 @@ pub fn train(
                 &scale,
             )?;
             let loss = (net.forward_normalised(&x)? - y)?.sqr()?.mean_all()?;
-            step(&mut opt, &vars, &loss, cfg.gradient_clip)?;
+            train::step(&mut opt, &vars, &loss, cfg.gradient_clip)?;
             sum += f64::from(loss.to_scalar::<f32>()?);
             batches += 1;
         }
@@ -367,18 +338,16 @@ pub fn train(
             first = train_loss;
         }
         last = train_loss;
-        if val_loss < best.0 {
-            best = (val_loss, epoch, Some(net.weights(0)?));
-        }
+        best.observe(val_loss, epoch, || net.tensors())?;
         progress(epoch, train_loss, val_loss);
     }
-    if let Some(w) = &best.2 {
-        net.set_weights(w)?;
+    if let Some(w) = &best.snapshot {
+        net.set_tensors(w)?;
     }
     let report = TrainReport {
         samples: (train_idx.len(), n_val),
         loss: (first, last),
-        best: (best.0, best.1),
+        best: best.best,
     };
     Ok((net, report))
 }
@@ -386,7 +355,7 @@ pub fn train(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
+    use rand::{RngExt, SeedableRng};
 
     /// A teacher that moves the error toward zero at a fixed gain.
     fn teacher_trajectories() -> Vec<Vec<Step>> {
@@ -437,12 +406,12 @@ mod tests {
         );
         // The trained network reproduces the teacher's actions.
         let mut engine =
-            super::super::gru::GruInference::new(&spec, net.weights(1).expect("weights"));
+            super::super::gru::engine(&spec.weights(&net, 1).expect("weights")).expect("engine");
         let (xs, ys) = dataset(&data, &spec);
         let (mut worst, mut sq): (f64, f64) = (0.0, 0.0);
         for (x, y) in xs.iter().zip(&ys) {
             let mut out = [0.0; 3];
-            engine.forward(x, &mut out);
+            engine.forward(x, &mut out).expect("forward");
             for k in 0..3 {
                 worst = worst.max((out[k] - y[k]).abs());
                 sq += (out[k] - y[k]).powi(2);
@@ -476,7 +445,7 @@ mod tests {
         let run = |seed| {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             let (net, report) = train(&spec, &data, &cfg, &mut rng, |_, _, _| {}).expect("train");
-            (net.weights(1).expect("weights"), report)
+            (spec.weights(&net, 1).expect("weights"), report)
         };
         let (w, report) = run(3);
         assert!(

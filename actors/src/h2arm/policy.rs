@@ -27,7 +27,7 @@ use runtime_core::{
 };
 use serde::Deserialize;
 
-use super::gru::{GruInference, ModelSpec, OutputKind, Weights};
+use super::gru::{self, GruInference, ModelSpec, OutputKind, Weights};
 use super::kinematics::MOTORS;
 use super::msgs::{BlobObservation, EpisodeSetup, MAX_MODELS, ModelStatus, Phase};
 use super::task::error_of;
@@ -161,7 +161,7 @@ impl Actor for Policy {
             Box::new(move |slot, bytes| {
                 let spec = &specs[slot];
                 let w = Weights::from_safetensors(bytes, spec).map_err(|e| e.to_string())?;
-                Ok(GruInference::new(spec, w))
+                gru::engine(&w).map_err(|e| e.to_string())
             }),
         )?;
         let slots = p
@@ -237,9 +237,10 @@ impl Actor for Policy {
         let mut out = [0.0; MOTORS];
         let regressor = &slot.regressor;
         let acted = self.models.act(ctx, index, &mut out[..dims], |engine, o| {
-            let mut full = [0.0; MOTORS];
-            engine.forward(regressor, &mut full);
-            o.copy_from_slice(&full[..o.len()]);
+            if engine.forward(regressor, o).is_err() {
+                // An engine of other sizes than its slot's (refused at load): no action.
+                o.fill(f64::NAN);
+            }
         })?;
         if let Some(t) = started {
             ctx.metrics()
@@ -255,7 +256,9 @@ impl Actor for Policy {
                 // The action is out: now the next window's first l − 1 steps, so that the next
                 // decision has only its last step left (the same output bits).
                 if let Some(engine) = self.models.model(index) {
-                    engine.prepare_next(&slot.regressor[1..]);
+                    // Sizes are the slot's (checked at load), so this cannot be refused; a
+                    // refusal would only leave the next decision a whole window to run.
+                    let _ = engine.prepare_next(&slot.regressor[1..]);
                 }
                 Ok(())
             }
@@ -274,7 +277,7 @@ impl Actor for Policy {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::h2arm::gru::{CandleGru, Normalisation};
+    use crate::h2arm::gru::identity;
     use rand::SeedableRng;
     use runtime_core::actor::RunControl;
     use runtime_core::message::Blob;
@@ -332,11 +335,11 @@ mod tests {
         let mut ctx = Context::new("policy", 1, clock, None, Arc::new(RunControl::default()));
         policy.start(&mut ctx).expect("start");
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
-        let net = CandleGru::new(&spec, &mut rng, &Normalisation::identity(3)).expect("net");
+        let net = spec.network(&mut rng, &identity(3)).expect("net");
         let good = |v| {
-            net.weights(v)
+            spec.weights(&net, v)
                 .expect("weights")
-                .to_safetensors(&spec)
+                .to_safetensors()
                 .expect("bytes")
         };
         let mut offer = |bytes: Vec<u8>| {
@@ -353,25 +356,21 @@ mod tests {
             hidden: 5,
             ..spec.clone()
         };
-        let wrong = CandleGru::new(&other, &mut rng, &Normalisation::identity(3)).expect("net");
+        let wrong = other.network(&mut rng, &identity(3)).expect("net");
         assert_eq!(
             offer(
-                wrong
-                    .weights(5)
+                other
+                    .weights(&wrong, 5)
                     .expect("w")
-                    .to_safetensors(&other)
+                    .to_safetensors()
                     .expect("b")
             ),
             (1, 3),
             "wrong architecture"
         );
-        let mut nan = net.weights(6).expect("weights");
+        let mut nan = spec.weights(&net, 6).expect("weights");
         nan.tensors.get_mut("gru.weight_hh_l0").expect("tensor")[3] = f32::NAN;
-        assert_eq!(
-            offer(nan.to_safetensors(&spec).expect("bytes")),
-            (1, 4),
-            "NaN"
-        );
+        assert_eq!(offer(nan.to_safetensors().expect("bytes")), (1, 4), "NaN");
         assert_eq!(offer(b"not a model at all".to_vec()), (1, 5), "garbage");
         assert_eq!(offer(good(2)), (2, 5), "a good newer version is taken");
     }
@@ -395,8 +394,12 @@ mod tests {
         let mut ctx = Context::new("policy", 1, clock, None, Arc::new(RunControl::default()));
         policy.start(&mut ctx).expect("start");
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-        let net = CandleGru::new(&spec, &mut rng, &Normalisation::identity(3)).expect("net");
-        let bytes = net.weights(1).expect("w").to_safetensors(&spec).expect("b");
+        let net = spec.network(&mut rng, &identity(3)).expect("net");
+        let bytes = spec
+            .weights(&net, 1)
+            .expect("w")
+            .to_safetensors()
+            .expect("b");
         offers
             .send(&Blob::new("safetensors", bytes))
             .expect("offer");

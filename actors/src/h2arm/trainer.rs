@@ -227,10 +227,10 @@ impl Trainer {
             })
             .map_err(|e| ActorError::Source(Box::new(e)))?;
             tracing::info!(model = %spec.name, "trained: loss {:.4} → {:.4}, best validation {:.4} at epoch {}", report.loss.0, report.loss.1, report.best.0, report.best.1);
-            let bytes = net
-                .weights(self.version)
+            let bytes = spec
+                .weights(&net, self.version)
                 .map_err(|e| ActorError::Source(Box::new(e)))?
-                .to_safetensors(&spec)
+                .to_safetensors()
                 .map_err(|e| ActorError::Source(Box::new(e)))
                 .and_then(|b| self.signer.sign(b))?;
             if let Some(dir) = &self.p.out_dir {

@@ -12,7 +12,7 @@ use runtime_core::{
 };
 use serde::Deserialize;
 
-use super::gru::{CandleGru, ModelSpec, Normalisation};
+use super::gru::{self, ModelSpec};
 use super::policy::check_models;
 
 /// Parameters of [`WeightsSource`].
@@ -59,11 +59,12 @@ impl Actor for WeightsSource {
     fn tick(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
         self.version += 1;
         for spec in &self.models {
-            let norm = Normalisation::identity(spec.output_dim());
-            let bytes = CandleGru::new(spec, ctx.rng(), &norm)
-                .and_then(|net| net.weights(self.version))
+            let norm = gru::identity(spec.output_dim());
+            let bytes = spec
+                .network(ctx.rng(), &norm)
+                .and_then(|net| spec.weights(&net, self.version))
                 .map_err(|e| ActorError::Source(Box::new(e)))?
-                .to_safetensors(spec)
+                .to_safetensors()
                 .map_err(|e| ActorError::Source(Box::new(e)))
                 .and_then(|b| self.signer.sign(b))?;
             self.weights.publish(Blob::new("safetensors", bytes))?;

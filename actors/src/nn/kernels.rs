@@ -1,5 +1,14 @@
-//! The arithmetic the engines share: a weight matrix with zero-padded rows, its matrix–vector
-//! product, and the activations.
+//! The arithmetic the engines share: the activations, the row-major dot product and
+//! matrix–vector product (the GRU's), a weight matrix with zero-padded rows and its product
+//! (the LSTM's), and [`simd_dispatch!`], which compiles an engine's forward pass for AVX-512,
+//! AVX2 + FMA and any CPU and picks one at run time. (The batched layers' kernels, whose
+//! weights are stored transposed, are [`super::dense`].)
+//!
+//! Why two row-major layouts: the GRU's trained H₂Arm policies were validated with the plain
+//! dot product (its order of additions fixes their bits, and so the study's trace digests),
+//! and it reads each row once for every step of a window (memory-bound for a 5 × 500 GRU);
+//! the padded matrix computes four rows at a time over whole SIMD chunks, which is faster for
+//! the latency-bound small layers of a streaming LSTM.
 //!
 //! Why padded rows: with every row (and every input vector) a whole number of 16-float chunks,
 //! the product has no scalar tail, and the compiler turns the fixed-size chunk loops into SIMD
@@ -143,13 +152,14 @@ pub fn tanh(x: f32) -> f32 {
     2.0 * sigmoid(2.0 * x) - 1.0
 }
 
-/// ELU with α = 1 (PyTorch's default): `x` for `x > 0`, else `eˣ − 1`.
+/// ELU with α = 1 (PyTorch's default): `x` for `x > 0`, else `eˣ − 1` (the argument of `exp`
+/// clamped at −30, below which `eˣ − 1` is −1 in `f32`, so that NaN cannot arise).
 #[inline(always)]
 pub fn elu(x: f32) -> f32 {
     if x > 0.0 {
         x
     } else {
-        crate::fastmath::exp(x) - 1.0
+        crate::fastmath::exp(x.max(-30.0)) - 1.0
     }
 }
 
@@ -158,6 +168,124 @@ pub fn elu(x: f32) -> f32 {
 pub fn relu(x: f32) -> f32 {
     if x > 0.0 { x } else { 0.0 }
 }
+
+/// An activation between layers, PyTorch's module of the same name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Activation {
+    /// `nn.Tanh`.
+    Tanh,
+    /// `nn.ReLU`.
+    Relu,
+    /// `nn.ELU` with α = 1.
+    Elu,
+    /// `nn.Sigmoid`.
+    Sigmoid,
+}
+
+impl Activation {
+    /// The activation of `x`.
+    #[inline(always)]
+    pub fn apply(self, x: f32) -> f32 {
+        match self {
+            Activation::Tanh => tanh(x),
+            Activation::Relu => relu(x),
+            Activation::Elu => elu(x),
+            Activation::Sigmoid => sigmoid(x),
+        }
+    }
+
+    /// Its name in architecture strings.
+    pub fn name(self) -> &'static str {
+        match self {
+            Activation::Tanh => "tanh",
+            Activation::Relu => "relu",
+            Activation::Elu => "elu",
+            Activation::Sigmoid => "sigmoid",
+        }
+    }
+
+    /// The same activation on a candle tensor (for training).
+    pub fn candle(self, x: &candle_core::Tensor) -> candle_core::Result<candle_core::Tensor> {
+        match self {
+            Activation::Tanh => x.tanh(),
+            Activation::Relu => x.relu(),
+            Activation::Elu => x.elu(1.0),
+            Activation::Sigmoid => candle_nn::ops::sigmoid(x),
+        }
+    }
+}
+
+/// A dot product with eight independent accumulators over fixed-size chunks, which the compiler
+/// turns into SIMD (no bounds checks, no serial dependency); the tail past the last chunk is
+/// summed separately.
+#[inline(always)]
+pub fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let (ca, ta) = a.as_chunks::<8>();
+    let (cb, tb) = b.as_chunks::<8>();
+    let mut acc = [0.0f32; 8];
+    for (x, y) in ca.iter().zip(cb) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let tail: f32 = ta.iter().zip(tb).map(|(x, y)| x * y).sum();
+    acc.iter().sum::<f32>() + tail
+}
+
+/// `out[i] = b[i] + w[i] · x` for a row-major `w` of `out.len()` rows of `x.len()` values.
+#[inline(always)]
+pub fn matvec(w: &[f32], b: &[f32], x: &[f32], out: &mut [f32]) {
+    let n = x.len();
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = b[i] + dot(&w[i * n..(i + 1) * n], x);
+    }
+}
+
+/// Defines the method `$name(&mut self, args…)` that runs `$portable` (an `#[inline(always)]`
+/// method with the same arguments) compiled for AVX-512, for AVX2 + FMA, or for the baseline
+/// CPU, whichever this CPU has, with the two extra builds `$avx512` and `$avx2`. The builds do
+/// the same operations in the same order (Rust never fuses a multiply and an add by itself),
+/// so they give the same bits.
+macro_rules! simd_dispatch {
+    ($(#[$meta:meta])* $vis:vis fn $name:ident(&mut self $(, $arg:ident: $ty:ty)*)
+        via $avx512:ident, $avx2:ident => $portable:ident) => {
+        $(#[$meta])*
+        $vis fn $name(&mut self $(, $arg: $ty)*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU has the features the function is compiled for.
+                    unsafe { self.$avx512($($arg),*) };
+                    return;
+                }
+                if std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    // SAFETY: the CPU has the features the function is compiled for.
+                    unsafe { self.$avx2($($arg),*) };
+                    return;
+                }
+            }
+            self.$portable($($arg),*);
+        }
+
+        #[doc = concat!("[`", stringify!($name), "`](Self::", stringify!($name), ") compiled for AVX-512.")]
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        fn $avx512(&mut self $(, $arg: $ty)*) {
+            self.$portable($($arg),*);
+        }
+
+        #[doc = concat!("[`", stringify!($name), "`](Self::", stringify!($name), ") compiled for AVX2 + FMA.")]
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2,fma")]
+        fn $avx2(&mut self $(, $arg: $ty)*) {
+            self.$portable($($arg),*);
+        }
+    };
+}
+pub(crate) use simd_dispatch;
 
 #[cfg(test)]
 mod tests {
@@ -197,7 +325,7 @@ mod tests {
 
     #[test]
     fn activations_are_accurate() {
-        for i in -8000..8000 {
+        for i in -30000..8000 {
             let x = i as f32 * 0.01;
             let s = 1.0 / (1.0 + (-f64::from(x)).exp());
             assert!((f64::from(sigmoid(x)) - s).abs() < 1e-6, "sigmoid({x})");
@@ -212,6 +340,8 @@ mod tests {
             };
             assert!((f64::from(elu(x)) - e).abs() < 1e-6, "elu({x})");
             assert_eq!(relu(x), x.max(0.0));
+            let s = Activation::Sigmoid.apply(x);
+            assert!((f64::from(s) - 1.0 / (1.0 + (-f64::from(x)).exp())).abs() < 1e-6);
         }
     }
 }

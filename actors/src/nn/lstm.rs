@@ -13,14 +13,23 @@
 //! ([`reset`](LstmInference::reset) zeroes them). Both go through the same per-step code, so a
 //! sequence fed step by step gives the same bits as the whole.
 //!
+//! [`LstmNet`] is the same network in candle, for training (a forward model fitted to
+//! recorded sequences, a policy cloned from demonstrations); it writes the tensors
+//! [`LstmInference`] reads.
+//!
 //! Layout: at load, each layer's `W_ih` and `W_hh` become one padded matrix `[W_ih | W_hh]` and
 //! the biases one vector `b_ih + b_hh`; the layer's input vector `[x | h]` lives in one padded
 //! buffer whose `h` part *is* the layer's hidden state, so a step is one matrix–vector product
 //! and one pass over the gates, with nothing copied but the layer's input.
 
-use super::kernels::{self, PaddedMatrix};
-use super::tensors::TensorFile;
-use super::{LoadError, ShapeError};
+use std::collections::HashMap;
+
+use candle_core::{DType, Device, Tensor};
+
+use super::ShapeError;
+use super::kernels::{self, PaddedMatrix, simd_dispatch};
+use super::train::{Trainable, VarStore};
+use super::weights::{Architecture, Weights, WeightsError, tensor};
 
 /// The sizes of a stacked recurrent network with a linear head.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -36,8 +45,8 @@ pub struct LstmSpec {
 }
 
 impl LstmSpec {
-    /// Every tensor name and shape the weights file must hold.
-    pub fn tensor_shapes(&self) -> Vec<(String, Vec<usize>)> {
+    /// Every tensor name and shape of the network, in the order [`LstmNet::new`] draws them.
+    pub fn network_shapes(&self) -> Vec<(String, Vec<usize>)> {
         let h = self.hidden;
         let mut v = Vec::with_capacity(4 * self.layers + 2);
         for k in 0..self.layers {
@@ -53,13 +62,30 @@ impl LstmSpec {
     }
 
     /// Refuses sizes that make no network.
-    pub fn check(&self) -> Result<(), LoadError> {
-        if self.input == 0 || self.hidden == 0 || self.layers == 0 || self.output == 0 {
-            return Err(LoadError::Spec(
-                "LSTM input, hidden, layers and output must all be at least 1",
-            ));
-        }
-        Ok(())
+    pub fn check(&self) -> Result<(), WeightsError> {
+        WeightsError::require(
+            [self.input, self.hidden, self.layers, self.output]
+                .iter()
+                .all(|n| *n > 0),
+            "LSTM input, hidden, layers and output must all be at least 1",
+        )
+    }
+}
+
+impl Architecture for LstmSpec {
+    fn model(&self) -> String {
+        "lstm".into()
+    }
+
+    fn architecture(&self) -> String {
+        format!(
+            "lstm-{}x{}-in{}-out{}",
+            self.layers, self.hidden, self.input, self.output
+        )
+    }
+
+    fn tensor_shapes(&self) -> Vec<(String, Vec<usize>)> {
+        self.network_shapes()
     }
 }
 
@@ -96,31 +122,37 @@ pub struct LstmInference {
 }
 
 impl LstmInference {
-    /// Reads and checks the weights for `spec` from safetensors `bytes` (other tensors in the
-    /// file are ignored) and allocates every buffer the forward passes use.
-    pub fn from_safetensors(bytes: &[u8], spec: &LstmSpec) -> Result<Self, LoadError> {
+    /// Reads and checks the weights for `spec` from safetensors `bytes` as PyTorch writes them
+    /// (other tensors in the file are ignored).
+    pub fn from_safetensors(bytes: &[u8], spec: &LstmSpec) -> Result<Self, WeightsError> {
         spec.check()?;
-        let file = TensorFile::open(bytes)?;
+        Self::new(spec, &Weights::from_pytorch(bytes, spec)?.tensors)
+    }
+
+    /// The engine for `spec` over the named `tensors` ([`LstmSpec::network_shapes`]);
+    /// allocates every buffer the forward passes use.
+    pub fn new(spec: &LstmSpec, tensors: &HashMap<String, Vec<f32>>) -> Result<Self, WeightsError> {
+        spec.check()?;
         let h = spec.hidden;
         let mut layers = Vec::with_capacity(spec.layers);
         for k in 0..spec.layers {
             let input = if k == 0 { spec.input } else { h };
-            let w_ih = file.read(&format!("lstm.weight_ih_l{k}"), &[4 * h, input])?;
-            let w_hh = file.read(&format!("lstm.weight_hh_l{k}"), &[4 * h, h])?;
-            let b_ih = file.read(&format!("lstm.bias_ih_l{k}"), &[4 * h])?;
-            let b_hh = file.read(&format!("lstm.bias_hh_l{k}"), &[4 * h])?;
-            let weights = PaddedMatrix::from_rows(4 * h, &[(&w_ih, input), (&w_hh, h)]);
+            let w_ih = tensor(tensors, &format!("lstm.weight_ih_l{k}"), 4 * h * input)?;
+            let w_hh = tensor(tensors, &format!("lstm.weight_hh_l{k}"), 4 * h * h)?;
+            let b_ih = tensor(tensors, &format!("lstm.bias_ih_l{k}"), 4 * h)?;
+            let b_hh = tensor(tensors, &format!("lstm.bias_hh_l{k}"), 4 * h)?;
+            let weights = PaddedMatrix::from_rows(4 * h, &[(w_ih, input), (w_hh, h)]);
             layers.push(Layer {
                 input,
                 xh: vec![0.0; weights.stride()],
                 weights,
-                bias: b_ih.iter().zip(&b_hh).map(|(a, b)| a + b).collect(),
+                bias: b_ih.iter().zip(b_hh).map(|(a, b)| a + b).collect(),
                 c: vec![0.0; h],
             });
         }
-        let head_w = file.read("head.weight", &[spec.output, h])?;
-        let head_bias = file.read("head.bias", &[spec.output])?;
-        let head = PaddedMatrix::from_rows(spec.output, &[(&head_w, h)]);
+        let head_w = tensor(tensors, "head.weight", spec.output * h)?;
+        let head_bias = tensor(tensors, "head.bias", spec.output)?.to_vec();
+        let head = PaddedMatrix::from_rows(spec.output, &[(head_w, h)]);
         Ok(Self {
             spec: *spec,
             layers,
@@ -155,22 +187,7 @@ impl LstmInference {
             });
         }
         self.check_output(out)?;
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has the features the function is compiled for.
-                unsafe { self.sequence_avx512(xs, out) };
-                return Ok(());
-            }
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                // SAFETY: the CPU has the features the function is compiled for.
-                unsafe { self.sequence_avx2(xs, out) };
-                return Ok(());
-            }
-        }
-        self.sequence_portable(xs, out);
+        self.sequence(xs, out);
         Ok(())
     }
 
@@ -184,23 +201,17 @@ impl LstmInference {
             });
         }
         self.check_output(out)?;
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has the features the function is compiled for.
-                unsafe { self.step_avx512(x, out) };
-                return Ok(());
-            }
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                // SAFETY: the CPU has the features the function is compiled for.
-                unsafe { self.step_avx2(x, out) };
-                return Ok(());
-            }
-        }
-        self.step_portable(x, out);
+        self.one_step(x, out);
         Ok(())
+    }
+
+    simd_dispatch! {
+        fn sequence(&mut self, xs: &[f32], out: &mut [f32])
+            via sequence_avx512, sequence_avx2 => sequence_portable
+    }
+
+    simd_dispatch! {
+        fn one_step(&mut self, x: &[f32], out: &mut [f32]) via step_avx512, step_avx2 => step_portable
     }
 
     fn check_output(&self, out: &[f32]) -> Result<(), ShapeError> {
@@ -211,35 +222,6 @@ impl LstmInference {
             });
         }
         Ok(())
-    }
-
-    /// [`forward_sequence`](Self::forward_sequence) compiled for AVX-512 (the same operations
-    /// in the same order, so the same bits: Rust never fuses a multiply and an add by itself).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    fn sequence_avx512(&mut self, xs: &[f32], out: &mut [f32]) {
-        self.sequence_portable(xs, out);
-    }
-
-    /// [`forward_sequence`](Self::forward_sequence) compiled for AVX2.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    fn sequence_avx2(&mut self, xs: &[f32], out: &mut [f32]) {
-        self.sequence_portable(xs, out);
-    }
-
-    /// [`step`](Self::step) compiled for AVX-512.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    fn step_avx512(&mut self, x: &[f32], out: &mut [f32]) {
-        self.step_portable(x, out);
-    }
-
-    /// [`step`](Self::step) compiled for AVX2.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    fn step_avx2(&mut self, x: &[f32], out: &mut [f32]) {
-        self.step_portable(x, out);
     }
 
     #[inline(always)]
@@ -302,23 +284,81 @@ impl LstmInference {
     }
 }
 
+/// The trainable LSTM in candle: the same function as [`LstmInference`] (PyTorch's gate
+/// order and both biases), with autograd.
+pub struct LstmNet {
+    spec: LstmSpec,
+    store: VarStore,
+}
+
+impl LstmNet {
+    /// Fresh weights, uniform in ±1/√hidden as PyTorch initialises `nn.LSTM` (and, here, the
+    /// head), in [`LstmSpec::network_shapes`]' order, from `rng`.
+    pub fn new(spec: &LstmSpec, rng: &mut impl rand::Rng) -> Result<Self, WeightsError> {
+        spec.check()?;
+        let bound = 1.0 / (spec.hidden as f64).sqrt();
+        let mut store = VarStore::new();
+        for (name, shape) in spec.network_shapes() {
+            store
+                .add_uniform(&name, &shape, bound, rng)
+                .map_err(|_| WeightsError::Spec("candle could not allocate the LSTM"))?;
+        }
+        Ok(Self { spec: *spec, store })
+    }
+
+    /// The sizes.
+    pub fn spec(&self) -> &LstmSpec {
+        &self.spec
+    }
+
+    /// The head's output after every step of `xs` `[batch, steps, input]` from zero state:
+    /// `[batch, steps, output]`.
+    pub fn forward(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
+        let (batch, steps, _) = xs.dims3()?;
+        let h_dim = self.spec.hidden;
+        let mut inputs: Vec<Tensor> = (0..steps)
+            .map(|t| xs.narrow(1, t, 1)?.squeeze(1))
+            .collect::<candle_core::Result<_>>()?;
+        for k in 0..self.spec.layers {
+            let w_ih = self.store.get(&format!("lstm.weight_ih_l{k}"))?.t()?;
+            let w_hh = self.store.get(&format!("lstm.weight_hh_l{k}"))?.t()?;
+            let b_ih = self.store.get(&format!("lstm.bias_ih_l{k}"))?;
+            let b_hh = self.store.get(&format!("lstm.bias_hh_l{k}"))?;
+            let mut h = Tensor::zeros((batch, h_dim), DType::F32, &Device::Cpu)?;
+            let mut c = h.clone();
+            let mut outputs = Vec::with_capacity(steps);
+            for x in &inputs {
+                let g = (x.matmul(&w_ih)?.broadcast_add(b_ih)? + h.matmul(&w_hh)?)?
+                    .broadcast_add(b_hh)?
+                    .chunk(4, 1)?;
+                let i = candle_nn::ops::sigmoid(&g[0])?;
+                let f = candle_nn::ops::sigmoid(&g[1])?;
+                let o = candle_nn::ops::sigmoid(&g[3])?;
+                c = ((f * &c)? + (i * g[2].tanh()?)?)?;
+                h = (o * c.tanh()?)?;
+                outputs.push(h.clone());
+            }
+            inputs = outputs;
+        }
+        let hs = Tensor::stack(&inputs, 1)?;
+        hs.broadcast_matmul(&self.store.get("head.weight")?.t()?)?
+            .broadcast_add(self.store.get("head.bias")?)
+    }
+}
+
+impl Trainable for LstmNet {
+    fn store(&self) -> &VarStore {
+        &self.store
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::nn::assert_close;
     use crate::nn::reference::{self, CandleLstm};
     use crate::nn::tensors::TensorError;
     use candle_core::{Device, Tensor};
-
-    /// `got` equals `want` within 1e-5, relative to `max(1, |want|)`.
-    fn assert_close(got: &[f32], want: &[f32], what: &str) {
-        assert_eq!(got.len(), want.len(), "{what}");
-        for (k, (g, w)) in got.iter().zip(want).enumerate() {
-            assert!(
-                (g - w).abs() <= 1e-5 * w.abs().max(1.0),
-                "{what} output {k}: {g} vs {w}"
-            );
-        }
-    }
 
     /// Inputs in [−1, 1], scrambled by a multiplicative hash of the index and `seed`.
     fn inputs(steps: usize, input: usize, seed: u32) -> Vec<f32> {
@@ -465,7 +505,7 @@ mod tests {
         assert_ne!(out, after_one);
         assert!(matches!(
             LstmInference::from_safetensors(&bytes, &LstmSpec { layers: 0, ..spec }),
-            Err(LoadError::Spec(_))
+            Err(WeightsError::Spec(_))
         ));
     }
 
@@ -482,22 +522,22 @@ mod tests {
         let load = |b: &[u8], s: &LstmSpec| LstmInference::from_safetensors(b, s).err();
         assert!(matches!(
             load(&bytes[..bytes.len() - 10], &spec),
-            Some(LoadError::Tensor(TensorError::NotSafetensors(_)))
+            Some(WeightsError::Tensor(TensorError::NotSafetensors(_)))
         ));
         assert!(matches!(
             load(&bytes, &LstmSpec { hidden: 9, ..spec }),
-            Some(LoadError::Tensor(TensorError::Shape { name, .. })) if name == "lstm.weight_ih_l0"
+            Some(WeightsError::Tensor(TensorError::Shape { name, .. })) if name == "lstm.weight_ih_l0"
         ));
         assert!(matches!(
             load(&bytes, &LstmSpec { layers: 3, ..spec }),
-            Some(LoadError::Tensor(TensorError::Missing { name })) if name == "lstm.weight_ih_l2"
+            Some(WeightsError::Tensor(TensorError::Missing { name })) if name == "lstm.weight_ih_l2"
         ));
         let mut nan = tensors.clone();
         let bias = Tensor::from_slice(&[0.0, f32::NAN], 2, &Device::Cpu).expect("bias");
         nan.insert("head.bias".into(), bias);
         assert!(matches!(
             load(&reference::to_safetensors(&nan).expect("serialise"), &spec),
-            Some(LoadError::Tensor(TensorError::NonFinite { name, index: 1 })) if name == "head.bias"
+            Some(WeightsError::Tensor(TensorError::NonFinite { name, index: 1 })) if name == "head.bias"
         ));
         let mut f64s = tensors;
         let w = f64s["lstm.bias_hh_l1"]
@@ -506,7 +546,7 @@ mod tests {
         f64s.insert("lstm.bias_hh_l1".into(), w);
         assert!(matches!(
             load(&reference::to_safetensors(&f64s).expect("serialise"), &spec),
-            Some(LoadError::Tensor(TensorError::Dtype { name, .. })) if name == "lstm.bias_hh_l1"
+            Some(WeightsError::Tensor(TensorError::Dtype { name, .. })) if name == "lstm.bias_hh_l1"
         ));
     }
 
@@ -555,6 +595,49 @@ mod tests {
                 ys.last().expect("steps"),
                 &format!("candle, sequence {b}"),
             );
+        }
+    }
+
+    #[test]
+    fn the_trained_network_is_what_the_engine_runs_and_training_fits() {
+        use rand::SeedableRng;
+        let spec = LstmSpec {
+            input: 2,
+            hidden: 12,
+            layers: 2,
+            output: 1,
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+        let net = LstmNet::new(&spec, &mut rng).expect("net");
+        // A task with memory: the output is the input two steps back.
+        let (batch, steps) = (32, 6);
+        let xs: Vec<f32> = inputs(batch * steps, 2, 3);
+        let ys: Vec<f32> = (0..batch * steps)
+            .map(|i| if i % steps >= 2 { xs[2 * (i - 2)] } else { 0.0 })
+            .collect();
+        let x = Tensor::from_slice(&xs, (batch, steps, 2), &Device::Cpu).expect("x");
+        let y = Tensor::from_slice(&ys, (batch, steps, 1), &Device::Cpu).expect("y");
+        let (before, after) = crate::nn::train::fit_briefly(net.vars(), 1e-2, 150, || {
+            (net.forward(&x).expect("forward") - &y)
+                .and_then(|d| d.sqr()?.mean_all())
+                .expect("loss")
+        });
+        assert!(after < 0.2 * before, "{before} → {after}");
+        // Streaming the engine over one sequence gives the network's output at every step.
+        let mut engine =
+            LstmInference::new(&spec, &net.tensors().expect("tensors")).expect("engine");
+        let want = net
+            .forward(&x)
+            .and_then(|t| t.flatten_all()?.to_vec1::<f32>())
+            .expect("forward");
+        let mut out = [0.0];
+        for b in [0, 17] {
+            engine.reset();
+            for t in 0..steps {
+                let i = b * steps + t;
+                engine.step(&xs[2 * i..2 * i + 2], &mut out).expect("step");
+                assert_close(&out, &want[i..i + 1], &format!("sequence {b}, step {t}"));
+            }
         }
     }
 }

@@ -1,57 +1,61 @@
-//! Allocation-free inference for the policy networks PyTorch and candle train: stacked LSTM
-//! ([`LstmInference`]) and multilayer perceptrons ([`MlpInference`]); the stacked GRU of the
-//! H₂Arm study is [`crate::h2arm::gru::GruInference`], in the same style.
+//! The learning library every system builds on: layers and their allocation-free inference,
+//! one weights-file type, and the candle training glue.
 //!
-//! Why not run the policy with candle: a policy ticks on the realtime thread, where an
-//! allocation can take the allocator's lock or page in memory at the worst moment. candle
-//! allocates a fresh tensor for every operation (a matmul, a bias add, each gate's sigmoid) and
-//! keeps the graph's bookkeeping on the heap, so one LSTM step is dozens of allocations and as
-//! many dispatches. These engines instead allocate every buffer in their constructor; after it,
-//! `forward`/`step` only read the weights and write into those buffers and the caller's output
-//! slice. There is no `Vec` construction, `collect`, `clone` or formatting on their path (checked
-//! by reading: the test binaries of this crate do not install a counting allocator; another test
-//! binary owns that), and their errors ([`ShapeError`]) are `Copy`.
+//! What a new system's author finds here:
+//! - **Layers**, each as an engine for the realtime path and a candle network for training
+//!   that reads and writes the same tensors (PyTorch's names, so a model trained in PyTorch
+//!   loads too): a perceptron with tanh, ReLU, ELU or sigmoid ([`mlp`]: [`Mlp`] batched,
+//!   [`MlpInference`] one vector at a time, [`MlpNet`]), a stacked GRU over a window
+//!   ([`gru`]: [`GruInference`], [`GruNet`]), a stacked LSTM, streaming or over a sequence
+//!   ([`lstm`]: [`LstmInference`], [`LstmNet`]), a 1-D convolution with max pooling over a
+//!   multi-channel signal such as a range scan ([`conv`]: [`ConvInference`], [`ConvNet`]).
+//! - **Weights** ([`weights`]): [`Weights`] checked against an [`Architecture`], with the
+//!   model, architecture, version and digest in the file's metadata, the normalisation beside
+//!   the tensors ([`Affine`], [`Normalisation`]), and one error, [`WeightsError`].
+//! - **Training** ([`train`]): named trainable tensors, PyTorch's initialisation, shuffled
+//!   batches, Adam with its weight decay stated, gradient clipping, the held-out best iterate
+//!   and early stopping.
+//! - **Kernels** ([`kernels`], [`dense`], `simd`): the activations, the matrix–vector products,
+//!   the batched layer with its AVX-512 / AVX2 intrinsics, and [`kernels::simd_dispatch!`],
+//!   which compiles a forward pass three times and picks one at run time.
 //!
-//! How they are fast: each weight matrix is stored once at load, rows padded with zeros to a
-//! multiple of 16 floats, so the matrix–vector products run over whole SIMD chunks four rows at a
-//! time ([`kernels`]); the activations use the shared branch-free [`crate::fastmath::exp`]; and
-//! each `forward` is compiled three times (AVX-512, AVX2+FMA, portable) and picked at run time,
-//! as `GruInference` does. The three builds do the same operations in the same order and give
-//! the same bits.
+//! Why not run the networks with candle on the realtime path: a policy ticks on the realtime
+//! thread, where an allocation can take the allocator's lock or page in memory at the worst
+//! moment. candle allocates a fresh tensor for every operation (a matmul, a bias add, each
+//! gate's sigmoid) and keeps the graph's bookkeeping on the heap, so one LSTM step is dozens of
+//! allocations and as many dispatches. The engines instead allocate every buffer in their
+//! constructor; after it, a forward pass only reads the weights and writes into those buffers
+//! and the caller's output slice (the realtime test's counting allocator checks the H₂Arm
+//! policy's), and their call errors ([`ShapeError`]) are `Copy`. Every build of a forward pass
+//! (AVX-512, AVX2 + FMA, portable) does the same operations in the same order and gives the
+//! same bits, so a deterministic run repeats on every machine.
 //!
-//! Weights are read from safetensors with PyTorch's names ([`tensors`]), so a file written by
-//! `safetensors.torch.save_file(module.state_dict())` or by candle loads as is; [`mod@reference`]
-//! holds candle implementations of the same networks, which the tests compare against and the
-//! `inference` bench races. `docs/inference.md` has the export recipe and the measured times.
-//!
-//! Map:
-//! - [`tensors`]: the checked safetensors reader and its error.
-//! - [`lstm`]: [`LstmSpec`], [`LstmInference`] (whole sequences and streaming steps).
-//! - [`mlp`]: [`MlpSpec`], [`Activation`], [`MlpInference`].
-//! - [`mod@reference`]: the candle networks and random weights written with candle.
-//! - [`kernels`]: the padded matrix and activations they share.
+//! [`mod@reference`] holds candle-nn's own layers over the same files: the reference the
+//! engines are tested against and the baseline the `inference` bench races.
+//! `docs/inference.md` has the export recipe from PyTorch and the measured times.
 
+pub mod conv;
+pub mod dense;
+pub mod gru;
 pub mod kernels;
 pub mod lstm;
 pub mod mlp;
 pub mod reference;
+#[cfg(target_arch = "x86_64")]
+mod simd;
 pub mod tensors;
+pub mod train;
+pub mod weights;
 
-pub use lstm::{LstmInference, LstmSpec};
-pub use mlp::{Activation, MlpInference, MlpSpec};
+pub use conv::{ConvInference, ConvNet, ConvSpec};
+pub use gru::{GruInference, GruNet, GruSpec, Real};
+pub use kernels::Activation;
+pub use lstm::{LstmInference, LstmNet, LstmSpec};
+pub use mlp::{Mlp, MlpInference, MlpNet, MlpSpec};
 pub use reference::{CandleGruStack, CandleLstm, CandleMlp};
 pub use tensors::{TensorError, TensorFile};
-
-/// Why weights could not be loaded into an engine.
-#[derive(Debug, thiserror::Error)]
-pub enum LoadError {
-    /// The sizes asked for make no network (a zero size, no layer).
-    #[error("invalid network spec: {0}")]
-    Spec(&'static str),
-    /// The file, or one of its tensors, does not fit the spec.
-    #[error(transparent)]
-    Tensor(#[from] TensorError),
-}
+pub use train::Trainable;
+pub use weights::{Affine, Architecture, Normalisation, ScaleForm, Weights, WeightsError};
 
 /// Why a call was refused: an input or output slice of the wrong length. Checked before any
 /// work, so a refused call leaves the engine's state as it was.
@@ -81,4 +85,16 @@ pub enum ShapeError {
         /// The slice's length.
         got: usize,
     },
+}
+
+/// `got` equals `want` within 1e-5, relative to `max(1, |want|)` (the engines' tests).
+#[cfg(test)]
+pub(crate) fn assert_close(got: &[f32], want: &[f32], what: &str) {
+    assert_eq!(got.len(), want.len(), "{what}");
+    for (k, (g, w)) in got.iter().zip(want).enumerate() {
+        assert!(
+            (g - w).abs() <= 1e-5 * w.abs().max(1.0),
+            "{what} output {k}: {g} vs {w}"
+        );
+    }
 }

@@ -15,10 +15,12 @@ use std::collections::HashMap;
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::rnn::{GRU, GRUConfig, LSTM, LSTMConfig, RNN};
 use candle_nn::{Linear, VarBuilder};
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 
+use super::kernels::Activation;
 use super::lstm::LstmSpec;
-use super::mlp::{Activation, MlpSpec};
+use super::mlp::MlpSpec;
+use super::weights::Architecture;
 
 /// The safetensors bytes of `tensors`, as candle writes them: `candle_core::safetensors::save`
 /// serialises the same map through candle's `View` of a tensor, to a file instead.
@@ -30,10 +32,7 @@ pub fn to_safetensors(
 
 fn uniform(shape: &[usize], bound: f64, rng: &mut impl rand::Rng) -> candle_core::Result<Tensor> {
     let n: usize = shape.iter().product();
-    let values: Vec<f32> = (0..n)
-        .map(|_| ((2.0 * rng.random::<f64>() - 1.0) * bound) as f32)
-        .collect();
-    Tensor::from_vec(values, shape, &Device::Cpu)
+    Tensor::from_vec(super::train::uniform(n, bound, rng), shape, &Device::Cpu)
 }
 
 /// Random weights for `spec` under [`LstmSpec::tensor_shapes`]' names, from `seed`.
@@ -103,7 +102,7 @@ impl CandleLstm {
 
 /// A stacked GRU (`gru.*`) and linear head (`head.*`) in candle-nn: the reference for the
 /// PyTorch GRU fixture, and candle's forward without gradient tracking for the bench (the
-/// training network [`crate::h2arm::gru::CandleGru`] holds `Var`s). The sizes are an
+/// training network [`super::GruNet`] holds `Var`s). The sizes are an
 /// [`LstmSpec`]'s four numbers.
 pub struct CandleGruStack {
     layers: Vec<GRU>,
@@ -189,11 +188,7 @@ impl CandleMlp {
         for (k, layer) in self.layers.iter().enumerate() {
             x = layer.forward(&x)?;
             if k < last {
-                x = match self.activation {
-                    Activation::Tanh => x.tanh()?,
-                    Activation::Relu => x.relu()?,
-                    Activation::Elu => x.elu(1.0)?,
-                };
+                x = self.activation.candle(&x)?;
             }
         }
         Ok(x)
@@ -203,8 +198,8 @@ impl CandleMlp {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::h2arm::gru::{GruInference, ModelSpec, Normalisation, OutputKind, Weights};
     use crate::nn::tensors::TensorFile;
+    use crate::nn::{Affine, GruInference, GruSpec, Normalisation, ScaleForm};
 
     #[test]
     fn bytes_equal_what_candle_saves_to_a_file() {
@@ -244,42 +239,35 @@ mod tests {
         y: Vec<Vec<f32>>,
     }
 
-    /// The PyTorch `nn.GRU` fixture through [`GruInference`] (with identity normalisation
-    /// added, as the H₂Arm file format wants) and through candle-nn's GRU.
+    /// The PyTorch `nn.GRU` fixture through [`GruInference`] (with identity normalisation)
+    /// and through candle-nn's GRU.
     #[test]
     fn pytorch_gru_fixture_matches_gru_inference_and_candle() {
         let fixture: GruFixture =
             serde_json::from_str(include_str!("fixtures/gru.json")).expect("fixture");
         let bytes = include_bytes!("fixtures/gru.safetensors");
-        let model = ModelSpec {
-            name: "fixture".into(),
-            layers: fixture.layers,
+        let gru = GruSpec {
+            input: fixture.input,
             hidden: fixture.hidden,
-            regressor: fixture.x[0].len(),
-            output: OutputKind::Cartesian,
+            layers: fixture.layers,
+            output: fixture.output,
+            window: fixture.x[0].len(),
         };
-        assert_eq!((fixture.input, fixture.output), (3, model.output_dim()));
+        assert_eq!((fixture.input, fixture.output), (3, 3));
         let file = TensorFile::open(bytes).expect("open");
-        let norm = Normalisation::identity(3);
-        let mut tensors = HashMap::from([
-            ("norm.input_offset".to_owned(), norm.input_offset.to_vec()),
-            ("norm.input_scale".to_owned(), norm.input_scale.to_vec()),
-            ("norm.output_scale".to_owned(), norm.output_scale.clone()),
-            ("norm.output_offset".to_owned(), norm.output_offset.clone()),
-        ]);
-        for (name, shape) in model.tensor_shapes() {
-            if !name.starts_with("norm.") {
+        let tensors: HashMap<String, Vec<f32>> = gru
+            .tensor_shapes()
+            .into_iter()
+            .map(|(name, shape)| {
                 let values = file.read(&name, &shape).expect("PyTorch tensor");
-                tensors.insert(name, values);
-            }
-        }
-        let mut engine = GruInference::new(
-            &model,
-            Weights {
-                tensors,
-                version: 0,
-            },
-        );
+                (name, values)
+            })
+            .collect();
+        let norm = Normalisation {
+            input: Affine::identity(3, ScaleForm::Gain),
+            output: Affine::identity(3, ScaleForm::Spread),
+        };
+        let mut engine = GruInference::new(&gru, &tensors, norm).expect("engine");
         let spec = LstmSpec {
             input: fixture.input,
             hidden: fixture.hidden,
@@ -293,7 +281,7 @@ mod tests {
                 .map(|x| [f64::from(x[0]), f64::from(x[1]), f64::from(x[2])])
                 .collect();
             let mut got = [0.0; 3];
-            engine.forward(&errors, &mut got);
+            engine.forward(&errors, &mut got).expect("forward");
             let flat: Vec<f32> = xs.iter().flatten().copied().collect();
             let x = Tensor::from_slice(&flat, (1, xs.len(), 3), &Device::Cpu).expect("x");
             let from_candle = candle

@@ -50,6 +50,7 @@ pub enum TensorError {
 /// An opened safetensors file: its header parsed and checked, its data borrowed.
 pub struct TensorFile<'a> {
     file: SafeTensors<'a>,
+    bytes: &'a [u8],
 }
 
 impl<'a> TensorFile<'a> {
@@ -58,7 +59,16 @@ impl<'a> TensorFile<'a> {
     pub fn open(bytes: &'a [u8]) -> Result<Self, TensorError> {
         Ok(Self {
             file: SafeTensors::deserialize(bytes)?,
+            bytes,
         })
+    }
+
+    /// The file's metadata (empty where it has none, as in PyTorch's files).
+    pub fn metadata(&self) -> std::collections::HashMap<String, String> {
+        safetensors::SafeTensors::read_metadata(self.bytes)
+            .ok()
+            .and_then(|(_, m)| m.metadata().clone())
+            .unwrap_or_default()
     }
 
     /// The names of the tensors in the file, sorted.

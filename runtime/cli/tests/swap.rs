@@ -4,7 +4,7 @@
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use actors::h2arm::gru::{CandleGru, ModelSpec, Normalisation, OutputKind};
+use actors::h2arm::gru::{self, ModelSpec, OutputKind};
 use rand::SeedableRng;
 
 fn runtime(args: &[&str]) -> Output {
@@ -50,12 +50,12 @@ fn weights_are_pushed_signed_refused_unsigned_and_rolled_back() {
         output: OutputKind::Cartesian,
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-    let net = CandleGru::new(&spec, &mut rng, &Normalisation::identity(3)).expect("net");
+    let net = spec.network(&mut rng, &gru::identity(3)).expect("net");
     for v in [1u64, 2] {
-        let bytes = net
-            .weights(v)
+        let bytes = spec
+            .weights(&net, v)
             .expect("weights")
-            .to_safetensors(&spec)
+            .to_safetensors()
             .expect("bytes");
         std::fs::write(dir.join(format!("v{v}.safetensors")), bytes).expect("write");
     }

@@ -1,4 +1,5 @@
-//! The AVX-512 and AVX2 kernels of [`Dense`](super::Dense) for layers of 16, 32 or 64 outputs.
+//! The AVX-512 and AVX2 kernels of [`Dense`](super::dense::Dense) for layers of 16, 32 or 64
+//! outputs, and the activations on SIMD registers.
 //!
 //! A block of `R` rows is computed at once: for each input, the layer's `V` weight vectors
 //! (16 outputs each, 8 for AVX2) are loaded once and multiply–added into the `R × V`
@@ -8,19 +9,23 @@
 //! same loop over arrays, spilled the accumulators.
 //!
 //! Every output is the same chain of fused multiply–adds as in the portable code (the bias,
-//! then each input in order), and the ELU is the same operations in the same order, so the
+//! then each input in order), and each activation is the same operations in the same order as
+//! its scalar form in [`super::kernels`] (the exponential of [`crate::fastmath::exp`]), so the
 //! result is the same bits as on a machine without AVX-512. Both kernels are one body
-//! ([`kernel!`]), instantiated with each instruction set's register type and intrinsics.
+//! ([`kernel!`]), and both sets of activations one body ([`activations!`]), instantiated with
+//! each instruction set's register type and intrinsics.
 
 #![allow(unsafe_code)]
 
 use std::arch::x86_64::*;
 
+use super::kernels::Activation;
+
 /// Defines `$rows`: `out[r] = act(x[r] · W + bias_r)` for `rows` rows of a layer with
 /// `$lanes·V` outputs and `input` inputs (`wt` is `[input][$lanes·V]`; the bias of row r is
 /// `row_bias[r]` if given), in blocks of `R` rows and then one by one.
 macro_rules! kernel {
-    ($rows:ident, $block:ident, $feature:literal, $lanes:literal, $elu:ident,
+    ($rows:ident, $block:ident, $feature:literal, $lanes:literal, $act:ident,
      $zero:ident, $load:ident, $store:ident, $splat:ident, $fma:ident) => {
         /// See [`kernel!`].
         ///
@@ -38,7 +43,7 @@ macro_rules! kernel {
             stride_in: usize,
             rows: usize,
             out: &mut [f32],
-            act: bool,
+            act: Option<Activation>,
         ) {
             let n = $lanes * V;
             assert!(wt.len() >= input * n && bias.len() >= n);
@@ -74,7 +79,7 @@ macro_rules! kernel {
             ),
             r0: usize,
             out: &mut [f32],
-            act: bool,
+            act: Option<Activation>,
         ) {
             let n = $lanes * V;
             // SAFETY: every pointer stays inside the slices `$rows` checked.
@@ -106,7 +111,10 @@ macro_rules! kernel {
                 let o = out.as_mut_ptr();
                 for (q, a) in acc.iter().enumerate() {
                     for (v, lane) in a.iter().enumerate() {
-                        let s = if act { $elu(*lane) } else { *lane };
+                        let s = match act {
+                            Some(a) => $act(a, *lane),
+                            None => *lane,
+                        };
                         $store(o.add((r0 + q) * n + $lanes * v), s);
                     }
                 }
@@ -120,7 +128,7 @@ kernel!(
     block_avx512,
     "avx512f",
     16,
-    elu16,
+    activation16,
     _mm512_setzero_ps,
     _mm512_loadu_ps,
     _mm512_storeu_ps,
@@ -132,7 +140,7 @@ kernel!(
     block_avx2,
     "avx2,fma",
     8,
-    elu8,
+    activation8,
     _mm256_setzero_ps,
     _mm256_loadu_ps,
     _mm256_storeu_ps,
@@ -140,54 +148,105 @@ kernel!(
     _mm256_fmadd_ps
 );
 
-/// [`super::elu`] on 8 lanes, the same operations in the same order.
-#[target_feature(enable = "avx2,fma")]
-#[inline]
-fn elu8(x: __m256) -> __m256 {
-    const ROUND: f32 = 12_582_912.0;
-    let c = |v: f32| _mm256_set1_ps(v);
-    let xc = _mm256_max_ps(x, c(-30.0));
-    let y = _mm256_mul_ps(xc, c(std::f32::consts::LOG2_E));
-    let n = _mm256_sub_ps(_mm256_add_ps(y, c(ROUND)), c(ROUND));
-    let f = _mm256_sub_ps(y, n);
-    let mut p = _mm256_add_ps(c(0.001_333_355), _mm256_mul_ps(f, c(0.000_154_035_3)));
-    p = _mm256_add_ps(c(0.009_618_129), _mm256_mul_ps(f, p));
-    p = _mm256_add_ps(c(0.055_504_11), _mm256_mul_ps(f, p));
-    p = _mm256_add_ps(c(0.240_226_5), _mm256_mul_ps(f, p));
-    p = _mm256_add_ps(c(std::f32::consts::LN_2), _mm256_mul_ps(f, p));
-    p = _mm256_add_ps(c(1.0), _mm256_mul_ps(f, p));
-    let bits = _mm256_slli_epi32::<23>(_mm256_add_epi32(
-        _mm256_cvttps_epi32(n),
-        _mm256_set1_epi32(127),
-    ));
-    let e = _mm256_sub_ps(_mm256_mul_ps(p, _mm256_castsi256_ps(bits)), c(1.0));
-    let positive = _mm256_cmp_ps::<_CMP_GT_OQ>(x, _mm256_setzero_ps());
-    _mm256_blendv_ps(e, x, positive)
+/// Defines `$exp` (the exponential of [`crate::fastmath::exp`]), and `$act`, each
+/// [`Activation`] on a register, for one instruction set: the scalar code's operations in its
+/// order (no fused steps), so the same bits. `$gt0` selects, per lane, its second argument where
+/// the first is above zero and its third elsewhere.
+macro_rules! activations {
+    ($feature:literal, $v:ty, $exp:ident, $act:ident, $gt0:ident, $set1:ident, $add:ident,
+     $sub:ident, $mul:ident, $div:ident, $max:ident, $min:ident, $cvtt:ident, $add_epi32:ident,
+     $set1_epi32:ident, $slli:ident, $cast:ident) => {
+        #[target_feature(enable = $feature)]
+        #[inline]
+        fn $exp(x: $v) -> $v {
+            const ROUND: f32 = 12_582_912.0;
+            let c = |v: f32| $set1(v);
+            let y = $mul(
+                $min($max(x, c(-87.0)), c(88.0)),
+                c(std::f32::consts::LOG2_E),
+            );
+            let n = $sub($add(y, c(ROUND)), c(ROUND));
+            let f = $sub(y, n);
+            // Horner from the inside out, as the scalar code nests it.
+            let mut p = $add(c(0.001_333_355), $mul(f, c(0.000_154_035_3)));
+            p = $add(c(0.009_618_129), $mul(f, p));
+            p = $add(c(0.055_504_11), $mul(f, p));
+            p = $add(c(0.240_226_5), $mul(f, p));
+            p = $add(c(std::f32::consts::LN_2), $mul(f, p));
+            p = $add(c(1.0), $mul(f, p));
+            let bits = $slli::<23>($add_epi32($cvtt(n), $set1_epi32(127)));
+            $mul(p, $cast(bits))
+        }
+
+        #[target_feature(enable = $feature)]
+        #[inline]
+        fn $act(act: Activation, x: $v) -> $v {
+            let c = |v: f32| $set1(v);
+            let sigmoid = |x: $v| $div(c(1.0), $add(c(1.0), $exp($mul(x, c(-1.0)))));
+            match act {
+                Activation::Elu => $gt0(x, x, $sub($exp($max(x, c(-30.0))), c(1.0))),
+                Activation::Relu => $gt0(x, x, c(0.0)),
+                Activation::Sigmoid => sigmoid(x),
+                Activation::Tanh => $sub($mul(c(2.0), sigmoid($mul(c(2.0), x))), c(1.0)),
+            }
+        }
+    };
 }
 
-/// [`super::elu`] on 16 lanes: the same operations in the same order (no fused steps), so the
-/// same bits.
+activations!(
+    "avx2,fma",
+    __m256,
+    exp8,
+    activation8,
+    gt0_select8,
+    _mm256_set1_ps,
+    _mm256_add_ps,
+    _mm256_sub_ps,
+    _mm256_mul_ps,
+    _mm256_div_ps,
+    _mm256_max_ps,
+    _mm256_min_ps,
+    _mm256_cvttps_epi32,
+    _mm256_add_epi32,
+    _mm256_set1_epi32,
+    _mm256_slli_epi32,
+    _mm256_castsi256_ps
+);
+activations!(
+    "avx512f",
+    __m512,
+    exp16,
+    activation16,
+    gt0_select16,
+    _mm512_set1_ps,
+    _mm512_add_ps,
+    _mm512_sub_ps,
+    _mm512_mul_ps,
+    _mm512_div_ps,
+    _mm512_max_ps,
+    _mm512_min_ps,
+    _mm512_cvttps_epi32,
+    _mm512_add_epi32,
+    _mm512_set1_epi32,
+    _mm512_slli_epi32,
+    _mm512_castsi512_ps
+);
+
+/// Per lane, `then` where `x > 0`, else `otherwise`.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn gt0_select8(x: __m256, then: __m256, otherwise: __m256) -> __m256 {
+    _mm256_blendv_ps(
+        otherwise,
+        then,
+        _mm256_cmp_ps::<_CMP_GT_OQ>(x, _mm256_setzero_ps()),
+    )
+}
+
+/// Per lane, `then` where `x > 0`, else `otherwise`.
 #[target_feature(enable = "avx512f")]
 #[inline]
-fn elu16(x: __m512) -> __m512 {
-    const ROUND: f32 = 12_582_912.0;
-    let c = |v: f32| _mm512_set1_ps(v);
-    let xc = _mm512_max_ps(x, c(-30.0));
-    let y = _mm512_mul_ps(xc, c(std::f32::consts::LOG2_E));
-    let n = _mm512_sub_ps(_mm512_add_ps(y, c(ROUND)), c(ROUND));
-    let f = _mm512_sub_ps(y, n);
-    // Horner from the inside out, as the scalar code nests it.
-    let mut p = _mm512_add_ps(c(0.001_333_355), _mm512_mul_ps(f, c(0.000_154_035_3)));
-    p = _mm512_add_ps(c(0.009_618_129), _mm512_mul_ps(f, p));
-    p = _mm512_add_ps(c(0.055_504_11), _mm512_mul_ps(f, p));
-    p = _mm512_add_ps(c(0.240_226_5), _mm512_mul_ps(f, p));
-    p = _mm512_add_ps(c(std::f32::consts::LN_2), _mm512_mul_ps(f, p));
-    p = _mm512_add_ps(c(1.0), _mm512_mul_ps(f, p));
-    let bits = _mm512_slli_epi32::<23>(_mm512_add_epi32(
-        _mm512_cvttps_epi32(n),
-        _mm512_set1_epi32(127),
-    ));
-    let e = _mm512_sub_ps(_mm512_mul_ps(p, _mm512_castsi512_ps(bits)), c(1.0));
+fn gt0_select16(x: __m512, then: __m512, otherwise: __m512) -> __m512 {
     let positive = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(x, _mm512_setzero_ps());
-    _mm512_mask_blend_ps(positive, e, x)
+    _mm512_mask_blend_ps(positive, otherwise, then)
 }

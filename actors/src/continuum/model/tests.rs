@@ -4,22 +4,28 @@
 use candle_core::{Device, Tensor};
 
 use super::*;
-use crate::continuum::mlp::CandleMlp;
 use crate::continuum::seeded;
 use crate::continuum::solver;
+use crate::nn::{MlpNet, TensorError, Trainable};
 
 pub(crate) fn random_weights(spec: &ModelSpec, seed: u64) -> Weights {
-    let net = CandleMlp::new(&spec.shape(), &mut seeded(seed), 1.0).expect("net");
+    let net = MlpNet::new(&spec.shape(), &mut seeded(seed), 1.0).expect("net");
     let mut w = Weights {
         spec: spec.clone(),
-        tensors: net.tensors("net").expect("tensors"),
+        tensors: net.tensors().expect("tensors"),
         version: 7,
     };
     w.set_normalisation(&Normalisation {
-        u_offset: [0.001, 0.0, -0.001],
-        u_scale: [300.0, 330.0, 310.0],
-        x_offset: [0.0, 0.0, 0.1],
-        x_scale: [30.0, 35.0, 200.0],
+        input: Affine {
+            offset: vec![0.001, 0.0, -0.001],
+            scale: vec![300.0, 330.0, 310.0],
+            form: ScaleForm::Gain,
+        },
+        output: Affine {
+            offset: vec![0.0, 0.0, 0.1],
+            scale: vec![30.0, 35.0, 200.0],
+            form: ScaleForm::Gain,
+        },
     });
     w
 }
@@ -27,12 +33,16 @@ pub(crate) fn random_weights(spec: &ModelSpec, seed: u64) -> Weights {
 /// The ANODE through the generic solver on candle tensors (the training path).
 fn candle_anode(w: &Weights, u: &[[f32; 3]]) -> Vec<[f32; 3]> {
     let spec = &w.spec;
-    let net = CandleMlp::new(&spec.shape(), &mut seeded(0), 1.0).expect("net");
-    net.set_tensors(&w.tensors, "net").expect("set");
+    let net = MlpNet::new(&spec.shape(), &mut seeded(0), 1.0).expect("net");
+    net.set_tensors(&w.tensors).expect("set");
     let n = w.normalisation().expect("normalisation");
     let rows: Vec<f32> = u
         .iter()
-        .flat_map(|r| (0..3).map(move |i| (r[i] - n.u_offset[i]) * n.u_scale[i]))
+        .flat_map(|r| {
+            (0..3)
+                .map(|i| n.input.to_network(i, r[i]))
+                .collect::<Vec<_>>()
+        })
         .collect();
     let input = Tensor::from_vec(rows, (u.len(), 3), &Device::Cpu).expect("input");
     let z0 = Tensor::zeros(
@@ -54,7 +64,7 @@ fn candle_anode(w: &Weights, u: &[[f32; 3]]) -> Vec<[f32; 3]> {
         .and_then(|t| t.to_vec2::<f32>())
         .expect("out")
         .into_iter()
-        .map(|r| std::array::from_fn(|i| r[i] / n.x_scale[i] + n.x_offset[i]))
+        .map(|r| std::array::from_fn(|i| n.output.from_network(i, r[i])))
         .collect()
 }
 
@@ -113,7 +123,7 @@ fn weights_round_trip_and_bad_files_are_refused() {
     // Not a file at all.
     assert!(matches!(
         Weights::from_safetensors(b"garbage", &spec),
-        Err(WeightsError::Format(_))
+        Err(WeightsError::Tensor(TensorError::NotSafetensors(_)))
     ));
     // Another architecture.
     let other = ModelSpec {
@@ -128,7 +138,7 @@ fn weights_round_trip_and_bad_files_are_refused() {
     let e =
         Weights::from_safetensors(&bad.to_safetensors().expect("write"), &spec).expect_err("NaN");
     assert!(
-        matches!(e, WeightsError::NonFinite(ref n) if n == "net.2.weight"),
+        matches!(e, WeightsError::Tensor(TensorError::NonFinite { ref name, .. }) if name == "net.2.weight"),
         "{e}"
     );
     // A zero scale would divide by zero.
@@ -144,7 +154,7 @@ fn weights_round_trip_and_bad_files_are_refused() {
     assert!(bad.to_safetensors().is_err());
     assert!(matches!(
         ForwardModel::new(&bad),
-        Err(WeightsError::Tensor { .. })
+        Err(WeightsError::Tensor(TensorError::Missing { .. }))
     ));
 }
 
@@ -174,7 +184,7 @@ fn jacobian_of_a_static_model_matches_its_differences() {
 fn the_node_is_the_flow_without_augmented_dimensions() {
     let node = ModelSpec::paper(ModelKind::Node);
     assert_eq!(node.state_dim(), 3);
-    assert_eq!(node.shape().input, 6);
+    assert_eq!(node.shape().input(), 6);
     assert_eq!(node.architecture(), "node-64x32x16-abm4x4");
     assert!(node.check().is_ok());
     let anode = ModelSpec::paper(ModelKind::Anode);
