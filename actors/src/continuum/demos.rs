@@ -7,6 +7,7 @@
 //! set-points go to the motors, and what is recorded is the encoders and the camera's tip at
 //! 15 Hz. [`record`] does the same without the actor system (tests, benches).
 
+use nalgebra::Vector3;
 use rand::RngExt;
 use serde::Deserialize;
 
@@ -107,8 +108,8 @@ impl Operator {
 
     /// The next set-point, `dt` seconds after the last.
     pub fn step(&mut self, dt: f64, rng: &mut impl rand::Rng) -> V3 {
-        let gap: V3 = std::array::from_fn(|i| self.waypoint[i] - self.set_point[i]);
-        let dist = (gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2]).sqrt();
+        let gap = Vector3::from(self.waypoint) - Vector3::from(self.set_point);
+        let dist = gap.norm();
         if dist < 1e-9 {
             if self.dwell_left > 0.0 {
                 self.dwell_left -= dt;
@@ -127,9 +128,7 @@ impl Operator {
             // Ease in and out: slow down over the last millimetre.
             let v = self.speed * (dist / 0.001).clamp(0.2, 1.0);
             let s = (v * dt / dist).min(1.0);
-            for i in 0..3 {
-                self.set_point[i] += s * gap[i];
-            }
+            self.set_point = (Vector3::from(self.set_point) + gap * s).into();
         }
         self.set_point
     }

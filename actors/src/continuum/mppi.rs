@@ -20,6 +20,7 @@
 //!
 //! All buffers are allocated when the controller is built; a control step allocates nothing.
 
+use nalgebra::{Matrix3, Vector3};
 use serde::Deserialize;
 
 use runtime_core::ParamError;
@@ -308,7 +309,7 @@ impl Mppi {
                 bias = std::array::from_fn(|i| (x[i] - now[i]) as f32);
             }
         }
-        let jac: [[f32; 3]; 3] = self.jacobian.map(|r| r.map(|v| v as f32));
+        let jac = Matrix3::from_row_slice(self.jacobian.as_flattened()).map(|v| v as f32);
         for t in 0..h {
             let reference = task.reference[t].map(|v| v as f32);
             let nominal = self.nominal[t];
@@ -330,10 +331,11 @@ impl Mppi {
                     self.inputs[3 * s + i] = after;
                 }
                 if self.p.dynamics == Dynamics::Jacobian {
-                    for i in 0..3 {
-                        self.tips[3 * s + i] +=
-                            jac[i][0] * du[0] + jac[i][1] * du[1] + jac[i][2] * du[2];
-                    }
+                    let moved = jac * Vector3::from(du);
+                    let tip = &mut self.tips[3 * s..3 * s + 3];
+                    tip.iter_mut()
+                        .zip(moved.iter())
+                        .for_each(|(x, dx)| *x += dx);
                 }
                 let prev = &mut self.last_velocity[3 * s..3 * s + 3];
                 let mut jerk = 0.0;
@@ -465,53 +467,38 @@ fn fill_gaussian(out: &mut [f32], rng: &mut impl rand::Rng) {
 
 /// The damped pseudo-inverse `Jᵀ (J Jᵀ + μ² I)⁻¹` of a 3 × 3 Jacobian (the open-loop
 /// controller of the ablation, `u̇ = J⁺ ẋ`), or `None` if it is singular.
-pub fn damped_pinv(j: &[[f64; 3]; 3], mu: f64) -> Option<[[f64; 3]; 3]> {
-    let mut a = [[0.0; 3]; 3];
-    for r in 0..3 {
-        for c in 0..3 {
-            a[r][c] =
-                (0..3).map(|k| j[r][k] * j[c][k]).sum::<f64>() + if r == c { mu * mu } else { 0.0 };
-        }
-    }
-    let inv = inverse3(&a)?;
-    let mut out = [[0.0; 3]; 3];
-    for r in 0..3 {
-        for c in 0..3 {
-            out[r][c] = (0..3).map(|k| j[k][r] * inv[k][c]).sum();
-        }
-    }
-    Some(out)
+pub fn damped_pinv(j: &Matrix3<f64>, mu: f64) -> Option<Matrix3<f64>> {
+    let a = j * j.transpose() + Matrix3::from_diagonal_element(mu * mu);
+    Some(j.transpose() * inverse3(&a)?)
 }
 
 /// The open-loop law's rod step for a tip step `e`: `Δu = J⁺ e` with the damped pseudo-inverse
-/// (damping `mu`) of the Jacobian `jac`, each rod within `±bound`; `None` where `J Jᵀ + μ² I`
-/// is singular.
+/// (damping `mu`) of the Jacobian `jac` (row-major, as [`ForwardModel::jacobian`] gives it),
+/// each rod within `±bound`; `None` where `J Jᵀ + μ² I` is singular.
 pub fn open_loop_step(jac: &[[f64; 3]; 3], e: &V3, mu: f64, bound: f64) -> Option<V3> {
-    let pinv = damped_pinv(jac, mu)?;
-    Some(std::array::from_fn(|r| {
-        (0..3)
-            .map(|c| pinv[r][c] * e[c])
-            .sum::<f64>()
-            .clamp(-bound, bound)
-    }))
+    let pinv = damped_pinv(&Matrix3::from_row_slice(jac.as_flattened()), mu)?;
+    Some(
+        (pinv * Vector3::from(*e))
+            .map(|du| du.clamp(-bound, bound))
+            .into(),
+    )
 }
 
-fn inverse3(a: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
-    let det = a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1])
-        - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
-        + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]);
+/// The inverse of `a` by its adjugate, or `None` where the determinant is not finite or below
+/// `1e-300` in magnitude.
+///
+/// Not [`Matrix3::try_inverse`]: that negates the `(1, 0)` cofactor after subtracting, which
+/// turns an exact zero into `−0`; the cross products of the rows give every cofactor as the
+/// difference it is.
+fn inverse3(a: &Matrix3<f64>) -> Option<Matrix3<f64>> {
+    let det = a.determinant();
     if !det.is_finite() || det.abs() < 1e-300 {
         return None;
     }
-    let mut m = [[0.0; 3]; 3];
-    for r in 0..3 {
-        for c in 0..3 {
-            let (r1, r2) = ((c + 1) % 3, (c + 2) % 3);
-            let (c1, c2) = ((r + 1) % 3, (r + 2) % 3);
-            m[r][c] = (a[r1][c1] * a[r2][c2] - a[r1][c2] * a[r2][c1]) / det;
-        }
-    }
-    Some(m)
+    let (r0, r1, r2) = (a.row(0), a.row(1), a.row(2));
+    // Row k of the adjugate's transpose is the cross product of the other two rows.
+    let cofactors = Matrix3::from_rows(&[r1.cross(&r2), r2.cross(&r0), r0.cross(&r1)]);
+    Some(cofactors.transpose() / det)
 }
 
 #[cfg(test)]
@@ -555,14 +542,99 @@ mod tests {
 
     #[test]
     fn pseudo_inverse_inverts_a_regular_jacobian() {
-        let j = [[10.0, 0.5, 0.0], [0.2, 9.0, -0.3], [0.1, 0.0, 1.0]];
+        let j = Matrix3::new(10.0, 0.5, 0.0, 0.2, 9.0, -0.3, 0.1, 0.0, 1.0);
         let p = damped_pinv(&j, 0.0).expect("regular");
-        for r in 0..3 {
-            for c in 0..3 {
-                let v: f64 = (0..3).map(|k| j[r][k] * p[k][c]).sum();
-                assert!((v - if r == c { 1.0 } else { 0.0 }).abs() < 1e-12);
+        assert!((j * p - Matrix3::identity()).abs().max() < 1e-12);
+        assert!(damped_pinv(&Matrix3::zeros(), 0.0).is_none());
+    }
+
+    /// The hand-written algebra these functions replaced, kept as the oracle of their bits.
+    mod before {
+        pub fn inverse3(a: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
+            let det = a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1])
+                - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
+                + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]);
+            if !det.is_finite() || det.abs() < 1e-300 {
+                return None;
             }
+            let mut m = [[0.0; 3]; 3];
+            for r in 0..3 {
+                for c in 0..3 {
+                    let (r1, r2) = ((c + 1) % 3, (c + 2) % 3);
+                    let (c1, c2) = ((r + 1) % 3, (r + 2) % 3);
+                    m[r][c] = (a[r1][c1] * a[r2][c2] - a[r1][c2] * a[r2][c1]) / det;
+                }
+            }
+            Some(m)
         }
-        assert!(damped_pinv(&[[0.0; 3]; 3], 0.0).is_none());
+
+        pub fn open_loop_step(
+            j: &[[f64; 3]; 3],
+            e: &[f64; 3],
+            mu: f64,
+            bound: f64,
+        ) -> Option<[f64; 3]> {
+            let mut a = [[0.0; 3]; 3];
+            for r in 0..3 {
+                for c in 0..3 {
+                    a[r][c] = (0..3).map(|k| j[r][k] * j[c][k]).sum::<f64>()
+                        + if r == c { mu * mu } else { 0.0 };
+                }
+            }
+            let inv = inverse3(&a)?;
+            let mut pinv = [[0.0; 3]; 3];
+            for r in 0..3 {
+                for c in 0..3 {
+                    pinv[r][c] = (0..3).map(|k| j[k][r] * inv[k][c]).sum();
+                }
+            }
+            Some(std::array::from_fn(|r| {
+                (0..3)
+                    .map(|c| pinv[r][c] * e[c])
+                    .sum::<f64>()
+                    .clamp(-bound, bound)
+            }))
+        }
+    }
+
+    /// Mostly uniform in `±scale`, with exact zeros of both signs and ones mixed in.
+    fn draw(rng: &mut impl rand::Rng, scale: f64) -> f64 {
+        use rand::RngExt;
+        match rng.random_range(0..10) {
+            0 => 0.0,
+            1 => -0.0,
+            2 => 1.0,
+            _ => scale * (2.0 * rng.random::<f64>() - 1.0),
+        }
+    }
+
+    fn bits(v: impl IntoIterator<Item = f64>) -> Vec<u64> {
+        v.into_iter().map(f64::to_bits).collect()
+    }
+
+    #[test]
+    fn the_inverse_and_the_open_loop_step_keep_the_hand_written_bits() {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut regular = 0;
+        for case in 0..600 {
+            // Jacobians of the robot's size (mm per mm), some with exact zeros; a few singular.
+            let mut j: [[f64; 3]; 3] =
+                std::array::from_fn(|_| std::array::from_fn(|_| draw(&mut rng, 2.0)));
+            if case % 50 == 0 {
+                j[2] = j[1];
+            }
+            let e = std::array::from_fn(|_| draw(&mut rng, 1e-3));
+            let mu = [0.0, 1e-3, 0.5][case % 3];
+            let a = Matrix3::from_row_slice(j.as_flattened());
+            let want = before::inverse3(&j).map(|m| bits(m.into_iter().flatten()));
+            let got = inverse3(&a).map(|m| bits(m.transpose().iter().copied()));
+            assert_eq!(got, want, "inverse of {j:?}");
+            let want = before::open_loop_step(&j, &e, mu, 2e-4).map(bits);
+            let got = open_loop_step(&j, &e, mu, 2e-4).map(bits);
+            assert_eq!(got, want, "step for {j:?}, {e:?}, μ = {mu}");
+            regular += usize::from(got.is_some());
+        }
+        assert!(regular > 500, "{regular} regular cases");
     }
 }

@@ -10,6 +10,9 @@
 
 use std::f64::consts::{PI, TAU};
 
+use nalgebra::{Matrix3, Vector3};
+
+use super::mppi::damped_pinv;
 use super::robot::{RobotParams, V3, tip};
 
 /// Unscored lead-in of trajectory episodes, s.
@@ -200,29 +203,22 @@ fn helix(centre: [f64; 2], s: f64) -> V3 {
 /// Rod inputs that put the true tip at `x`, by damped Newton steps on the robot model, and the
 /// distance left between that tip and `x`, m.
 pub fn reach(p: &RobotParams, x: &V3) -> (V3, f64) {
+    let target = Vector3::from(*x);
     let mut u = [0.0; 3];
     for _ in 0..60 {
-        let now = tip(p, &u);
-        let e: V3 = std::array::from_fn(|i| x[i] - now[i]);
-        let mut j = [[0.0; 3]; 3];
+        let now = Vector3::from(tip(p, &u));
+        let mut j = Matrix3::zeros();
         for c in 0..3 {
             let mut du = u;
             du[c] += 1e-6;
-            let t = tip(p, &du);
-            for r in 0..3 {
-                j[r][c] = (t[r] - now[r]) / 1e-6;
-            }
+            j.set_column(c, &((Vector3::from(tip(p, &du)) - now) / 1e-6));
         }
-        let Some(inv) = super::mppi::damped_pinv(&j, 1e-3) else {
+        let Some(inv) = damped_pinv(&j, 1e-3) else {
             break;
         };
-        for r in 0..3 {
-            u[r] += (0..3).map(|c| inv[r][c] * e[c]).sum::<f64>();
-        }
-        u = p.clamp(&u);
+        u = p.clamp(&(Vector3::from(u) + inv * (target - now)).into());
     }
-    let now = tip(p, &u);
-    let err = (0..3).map(|i| (now[i] - x[i]).powi(2)).sum::<f64>().sqrt();
+    let err = (Vector3::from(tip(p, &u)) - target).norm();
     (u, err)
 }
 
@@ -295,7 +291,7 @@ mod tests {
                 .map(|k| {
                     let r =
                         Scenario::ObstacleHelix.reference(0, LEAD_IN_S + 75.0 * k as f64 / 2000.0);
-                    (0..3).map(|i| (r[i] - o[i]).powi(2)).sum::<f64>().sqrt()
+                    (Vector3::from(r) - Vector3::from(*o)).norm()
                 })
                 .fold(f64::INFINITY, f64::min);
             assert!((0.004..0.01).contains(&nearest), "{nearest}");

@@ -9,6 +9,8 @@
 
 use std::fmt::Write;
 
+use nalgebra::Vector3;
+
 use super::robot::V3;
 
 /// Window of the steady-state error, s.
@@ -171,10 +173,6 @@ fn paper_ablation(label: &str, seen: bool) -> Option<Option<([f64; 3], [f64; 3])
     }))
 }
 
-fn norm(v: &V3) -> f64 {
-    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
-}
-
 /// Every table, as Markdown.
 pub fn tables(sets: &[SetResult]) -> String {
     let mut s = String::new();
@@ -292,7 +290,7 @@ pub fn tables(sets: &[SetResult]) -> String {
             for r in ablation.iter().filter(|r| r.seen == seen) {
                 let (rmse, sigma) = r.tracking();
                 let paper = paper_ablation(&r.label, seen);
-                let lost = if norm(&rmse) > LOST_M {
+                let lost = if Vector3::from(rmse).norm() > LOST_M {
                     " **lost**"
                 } else {
                     ""

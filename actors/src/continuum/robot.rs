@@ -18,6 +18,7 @@
 //! each rod has some play between motor and tip (`backlash`), and the motors follow their
 //! set-points with a time constant and a rate limit inside hard position limits.
 
+use nalgebra::{Matrix3, Vector2, Vector3};
 use serde::Deserialize;
 
 use runtime_core::ParamError;
@@ -171,31 +172,11 @@ impl RobotParams {
     }
 }
 
-type M3 = [[f64; 3]; 3];
-
-fn mat_mul(a: &M3, b: &M3) -> M3 {
-    let mut c = [[0.0; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
-            c[i][j] = (0..3).map(|k| a[i][k] * b[k][j]).sum();
-        }
-    }
-    c
-}
-
-fn mat_vec(a: &M3, v: &V3) -> V3 {
-    [
-        a[0][0] * v[0] + a[0][1] * v[1] + a[0][2] * v[2],
-        a[1][0] * v[0] + a[1][1] * v[1] + a[1][2] * v[2],
-        a[2][0] * v[0] + a[2][1] * v[1] + a[2][2] * v[2],
-    ]
-}
-
 /// The backbone's shape for rod displacements `q` (at the tip, after backlash): the points
 /// `r(s)` at the segment ends, base first, tip last.
 pub fn backbone(p: &RobotParams, q: &V3, points: &mut Vec<V3>) {
     points.clear();
-    let bend = (q[1] * q[1] + q[2] * q[2]).sqrt();
+    let bend = Vector2::new(q[1], q[2]).norm();
     let length = p.length_m + q[0] - p.coupling * bend;
     let mean = [
         -q[2] / (p.rod_offset_m * length),
@@ -203,46 +184,43 @@ pub fn backbone(p: &RobotParams, q: &V3, points: &mut Vec<V3>) {
     ];
     let n = p.segments.max(1);
     let h = length / n as f64;
-    let (mut r, mut rot): (V3, M3) = (
-        [0.0; 3],
-        [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
-    );
-    points.push(r);
+    let (mut r, mut rot) = (Vector3::zeros(), Matrix3::identity());
+    points.push(r.into());
     for k in 0..n {
         let s = (k as f64 + 0.5) * h;
         let gain = 1.0 + p.taper * (0.5 - s / length);
         let (wx, wy) = (gain * mean[0], gain * mean[1]);
-        let w = (wx * wx + wy * wy).sqrt();
+        let w = Vector2::new(wx, wy).norm();
         // Local frame: rotation by φ = w·h about a = (wx, wy, 0)/w, and the arc's chord
         // ∫₀ʰ exp([w]ₓ σ) e₃ dσ = (sin φ/w) e₃ + ((1 − cos φ)/w) (a × e₃).
         let phi = w * h;
-        let (step, local): (V3, M3) = if phi < 1e-9 {
-            ([0.5 * wy * h * h, -0.5 * wx * h * h, h], {
-                let mut m = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-                m[0][2] = wy * h;
-                m[1][2] = -wx * h;
-                m[2][0] = -wy * h;
-                m[2][1] = wx * h;
-                m
-            })
+        let (chord, local) = if phi < 1e-9 {
+            let chord = Vector3::new(0.5 * wy * h * h, -0.5 * wx * h * h, h);
+            #[rustfmt::skip]
+            let local = Matrix3::new(
+                1.0, 0.0, wy * h,
+                0.0, 1.0, -wx * h,
+                -wy * h, wx * h, 1.0,
+            );
+            (chord, local)
         } else {
             let (ax, ay) = (wx / w, wy / w);
             let (s_, c) = (phi.sin(), phi.cos());
             let v = 1.0 - c;
             // a × e₃ = (ay, −ax, 0).
-            let chord = [v / w * ay, -v / w * ax, s_ / w];
+            let chord = Vector3::new(v / w * ay, -v / w * ax, s_ / w);
             // Rodrigues: I + sin φ [a]ₓ + (1 − cos φ) [a]ₓ², a = (ax, ay, 0).
-            let m = [
-                [1.0 - v * ay * ay, v * ax * ay, s_ * ay],
-                [v * ax * ay, 1.0 - v * ax * ax, -s_ * ax],
-                [-s_ * ay, s_ * ax, c],
-            ];
-            (chord, m)
+            #[rustfmt::skip]
+            let local = Matrix3::new(
+                1.0 - v * ay * ay, v * ax * ay, s_ * ay,
+                v * ax * ay, 1.0 - v * ax * ax, -s_ * ax,
+                -s_ * ay, s_ * ax, c,
+            );
+            (chord, local)
         };
-        let d = mat_vec(&rot, &step);
-        r = [r[0] + d[0], r[1] + d[1], r[2] + d[2]];
-        rot = mat_mul(&rot, &local);
-        points.push(r);
+        r += rot * chord;
+        rot *= local;
+        points.push(r.into());
     }
 }
 
@@ -334,6 +312,92 @@ mod tests {
             .sum();
         // Chords of 7 arcs are a little shorter than the length.
         assert!(arc < p.length_m && arc > 0.999 * p.length_m, "{arc}");
+    }
+
+    /// The hand-written backbone this module replaced, kept as the oracle of its bits.
+    fn backbone_before(p: &RobotParams, q: &V3) -> Vec<V3> {
+        type M3 = [[f64; 3]; 3];
+        let mat_mul = |a: &M3, b: &M3| -> M3 {
+            std::array::from_fn(|i| {
+                std::array::from_fn(|j| (0..3).map(|k| a[i][k] * b[k][j]).sum())
+            })
+        };
+        let mat_vec = |a: &M3, v: &V3| -> V3 {
+            std::array::from_fn(|i| a[i][0] * v[0] + a[i][1] * v[1] + a[i][2] * v[2])
+        };
+        let mut points = Vec::new();
+        let bend = (q[1] * q[1] + q[2] * q[2]).sqrt();
+        let length = p.length_m + q[0] - p.coupling * bend;
+        let mean = [
+            -q[2] / (p.rod_offset_m * length),
+            q[1] / (p.rod_offset_m * length),
+        ];
+        let n = p.segments.max(1);
+        let h = length / n as f64;
+        let (mut r, mut rot): (V3, M3) = (
+            [0.0; 3],
+            [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        );
+        points.push(r);
+        for k in 0..n {
+            let s = (k as f64 + 0.5) * h;
+            let gain = 1.0 + p.taper * (0.5 - s / length);
+            let (wx, wy) = (gain * mean[0], gain * mean[1]);
+            let w = (wx * wx + wy * wy).sqrt();
+            let phi = w * h;
+            let (step, local): (V3, M3) = if phi < 1e-9 {
+                ([0.5 * wy * h * h, -0.5 * wx * h * h, h], {
+                    let mut m = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+                    m[0][2] = wy * h;
+                    m[1][2] = -wx * h;
+                    m[2][0] = -wy * h;
+                    m[2][1] = wx * h;
+                    m
+                })
+            } else {
+                let (ax, ay) = (wx / w, wy / w);
+                let (s_, c) = (phi.sin(), phi.cos());
+                let v = 1.0 - c;
+                let chord = [v / w * ay, -v / w * ax, s_ / w];
+                let m = [
+                    [1.0 - v * ay * ay, v * ax * ay, s_ * ay],
+                    [v * ax * ay, 1.0 - v * ax * ax, -s_ * ax],
+                    [-s_ * ay, s_ * ax, c],
+                ];
+                (chord, m)
+            };
+            let d = mat_vec(&rot, &step);
+            r = [r[0] + d[0], r[1] + d[1], r[2] + d[2]];
+            rot = mat_mul(&rot, &local);
+            points.push(r);
+        }
+        points
+    }
+
+    #[test]
+    fn the_backbone_keeps_the_hand_written_bits() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut points = Vec::new();
+        for case in 0..400 {
+            let p = RobotParams {
+                taper: [0.0, 0.3, -0.7][case % 3],
+                segments: [1, 7, 16][case % 3],
+                ..RobotParams::default()
+            };
+            // Rods within the limits, some exactly straight (the small-angle branch).
+            let mut q: V3 = std::array::from_fn(|i| rng.random_range(p.lower()[i]..p.upper()[i]));
+            if case % 4 == 0 {
+                q[1 + case % 2] = 0.0;
+            }
+            if case % 8 == 0 {
+                q = [q[0], 0.0, -0.0];
+            }
+            backbone(&p, &q, &mut points);
+            let bits =
+                |pts: &[V3]| -> Vec<u64> { pts.iter().flatten().map(|v| v.to_bits()).collect() };
+            assert_eq!(bits(&points), bits(&backbone_before(&p, &q)), "q = {q:?}");
+        }
     }
 
     #[test]

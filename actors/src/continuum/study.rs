@@ -10,6 +10,7 @@
 //!    scores the true tip against the reference of that moment.
 //! 4. **Done**: the tables are printed ([`super::report`]) and the run asked to stop.
 
+use nalgebra as na;
 use runtime_core::message::{EpisodeEvent, EpisodePhase, Vector3};
 use runtime_core::{
     Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
@@ -240,7 +241,7 @@ impl Study {
             f64::NAN
         };
         let rmse = run.record.rmse();
-        let norm = (rmse[0] * rmse[0] + rmse[1] * rmse[1] + rmse[2] * rmse[2]).sqrt();
+        let norm = na::Vector3::from(rmse).norm();
         self.events.publish(EpisodeEvent {
             episode: run.setup.episode,
             phase: EpisodePhase::Succeeded as u32,
@@ -295,10 +296,7 @@ impl Study {
                 .errors
                 .push(std::array::from_fn(|i| truth[i] - reference[i]));
             for o in run.scenario.obstacles() {
-                let d = (0..3)
-                    .map(|i| (truth[i] - o[i]).powi(2))
-                    .sum::<f64>()
-                    .sqrt();
+                let d = (na::Vector3::from(truth) - na::Vector3::from(*o)).norm();
                 run.record.clearance_m = run.record.clearance_m.min(d);
                 if d < 0.01 {
                     run.record.violations += 1;
