@@ -10,6 +10,7 @@ use std::time::Instant;
 
 use actors::h2arm::bsp::belief::{PlannerConfig, plan};
 use actors::h2arm::gru::{CandleGru, GruInference, ModelSpec, Normalisation, OutputKind};
+use nalgebra::{Matrix3, Vector3};
 use rand::SeedableRng;
 
 fn time<F: FnMut()>(mut f: F, iters: usize) -> f64 {
@@ -26,12 +27,12 @@ fn time<F: FnMut()>(mut f: F, iters: usize) -> f64 {
 fn main() {
     let cfg = PlannerConfig::default();
     let starts = [
-        [0.09, -0.07, 0.13],
-        [-0.11, 0.05, 0.10],
-        [0.05, 0.06, 0.15],
-        [-0.04, -0.08, 0.12],
+        Vector3::new(0.09, -0.07, 0.13),
+        Vector3::new(-0.11, 0.05, 0.10),
+        Vector3::new(0.05, 0.06, 0.15),
+        Vector3::new(-0.04, -0.08, 0.12),
     ];
-    let cov = [[4e-4, 0.0, 0.0], [0.0, 4e-4, 0.0], [0.0, 0.0, 1e-3]];
+    let cov = Matrix3::from_diagonal(&Vector3::new(4e-4, 4e-4, 1e-3));
     let mut k = 0;
     let bsp_plan = time(
         || {

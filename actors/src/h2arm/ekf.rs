@@ -9,6 +9,7 @@
 //!   ([`measurement_sigma`], state dependent) plus the variance of the injected noise for the
 //!   episode's scale `w`. Observations without the blob only predict.
 
+use nalgebra::{Matrix3, Vector3, Vector4};
 use runtime_core::message::{Belief, Vector};
 use runtime_core::{
     Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
@@ -25,74 +26,51 @@ use super::task::{TARGET_DEPTH, error_of};
 #[derive(Clone, Debug, PartialEq)]
 pub struct Ekf {
     /// Estimated error, m.
-    pub mean: [f64; 3],
+    pub mean: Vector3<f64>,
     /// Its covariance, m².
-    pub cov: [[f64; 3]; 3],
+    pub cov: Matrix3<f64>,
 }
 
 impl Ekf {
     /// A filter starting from measurement `z` with variances `r`.
-    pub fn from_measurement(z: [f64; 3], r: [f64; 3]) -> Self {
-        let mut cov = [[0.0; 3]; 3];
-        for k in 0..3 {
-            cov[k][k] = r[k];
+    pub fn from_measurement(z: Vector3<f64>, r: Vector3<f64>) -> Self {
+        Self {
+            mean: z,
+            cov: Matrix3::from_diagonal(&r),
         }
-        Self { mean: z, cov }
     }
 
     /// Moves the mean by `delta`, adding process noise of variance `q[k]` on axis `k`.
-    pub fn predict(&mut self, delta: [f64; 3], q: [f64; 3]) {
-        for k in 0..3 {
-            self.mean[k] += delta[k];
-            self.cov[k][k] += q[k];
-        }
+    pub fn predict(&mut self, delta: Vector3<f64>, q: Vector3<f64>) {
+        self.mean += delta;
+        self.cov.set_diagonal(&(self.cov.diagonal() + q));
     }
 
     /// Fuses a direct measurement `z` of the error with per-axis variances `r`. Returns the
     /// normalised innovation squared (for consistency checks), or `None` if the update was
     /// numerically impossible (the state is then left as it was).
-    pub fn update(&mut self, z: [f64; 3], r: [f64; 3]) -> Option<f64> {
-        let mut s = self.cov;
-        for k in 0..3 {
-            s[k][k] += r[k];
-        }
-        let innovation = [
-            z[0] - self.mean[0],
-            z[1] - self.mean[1],
-            z[2] - self.mean[2],
-        ];
-        let s_inv_nu = solve3(&s, &innovation)?;
-        let nis = (0..3).map(|k| innovation[k] * s_inv_nu[k]).sum::<f64>();
-        // K = P S⁻¹, solved column by column (S symmetric).
-        let mut k_gain = [[0.0; 3]; 3];
+    pub fn update(&mut self, z: Vector3<f64>, r: Vector3<f64>) -> Option<f64> {
+        let p = &self.cov;
+        let mut s = *p;
+        s.set_diagonal(&(p.diagonal() + r));
+        let innovation = z - self.mean;
+        let nis = innovation.dot(&solve3(&s, &innovation)?);
+        // K = P S⁻¹, solved row by row (S and P symmetric).
+        let mut gain = Matrix3::zeros();
         for row in 0..3 {
-            let col = solve3(&s, &self.cov[row])?;
-            k_gain[row] = col;
+            gain.set_row(row, &solve3(&s, &p.row(row).transpose())?.transpose());
         }
-        let mut mean = self.mean;
-        for row in 0..3 {
-            mean[row] += (0..3).map(|c| k_gain[row][c] * innovation[c]).sum::<f64>();
-        }
-        let mut cov = [[0.0; 3]; 3];
-        for a in 0..3 {
-            for b in 0..3 {
-                cov[a][b] =
-                    self.cov[a][b] - (0..3).map(|c| k_gain[a][c] * self.cov[c][b]).sum::<f64>();
-            }
-        }
+        let mean = self.mean + gain * innovation;
+        let mut cov = p - gain * p;
         // Keep it symmetric against round-off.
         for a in 0..3 {
             for b in 0..a {
-                let m = 0.5 * (cov[a][b] + cov[b][a]);
-                cov[a][b] = m;
-                cov[b][a] = m;
+                let m = 0.5 * (cov[(a, b)] + cov[(b, a)]);
+                cov[(a, b)] = m;
+                cov[(b, a)] = m;
             }
         }
-        if !mean
-            .iter()
-            .chain(cov.iter().flatten())
-            .all(|v| v.is_finite())
-        {
+        if !mean.iter().chain(cov.iter()).all(|v| v.is_finite()) {
             return None;
         }
         self.mean = mean;
@@ -188,17 +166,15 @@ impl Actor for Estimator {
                 _ => self.last_joints,
             };
             let visible = obs.visible == 1 && obs.r.iter().all(|v| v.is_finite());
-            let r_var = self.measurement_variance(&obs);
-            let z = error_of(&obs.r);
+            let r_var = Vector3::from(self.measurement_variance(&obs));
+            let z = Vector3::from(error_of(&obs.r));
             match (&mut self.filter, visible) {
                 (None, false) => {}
                 (None, true) => self.filter = Some(Ekf::from_measurement(z, r_var)),
                 (Some(f), _) => {
-                    let dq: Vec<f64> = (0..4).map(|k| joints[k] - self.last_joints[k]).collect();
+                    let dq = Vector4::from(joints) - Vector4::from(self.last_joints);
                     let r_est = [f.mean[0], f.mean[1], f.mean[2] + TARGET_DEPTH];
-                    let j = image_jacobian(&self.last_joints, &r_est);
-                    let delta: [f64; 3] =
-                        std::array::from_fn(|i| (0..4).map(|k| j[i][k] * dq[k]).sum());
+                    let delta = image_jacobian(&self.last_joints, &r_est) * dq;
                     let q = delta
                         .map(|d| self.p.process_noise.powi(2) + (self.p.motion_noise * d).powi(2));
                     f.predict(delta, q);
@@ -213,9 +189,11 @@ impl Actor for Estimator {
                     dim: 3,
                     ..Default::default()
                 };
-                b.mean[..3].copy_from_slice(&f.mean);
-                for a in 0..3 {
-                    b.covariance[a][..3].copy_from_slice(&f.cov[a]);
+                b.mean[..3].copy_from_slice(f.mean.as_slice());
+                for (a, row) in f.cov.row_iter().enumerate() {
+                    for (c, v) in row.iter().enumerate() {
+                        b.covariance[a][c] = *v;
+                    }
                 }
                 self.belief.publish(b)?;
             }
@@ -241,25 +219,25 @@ mod tests {
     #[test]
     fn the_filter_is_consistent_nees_within_chi_square_bounds() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-        let (r, q): ([f64; 3], [f64; 3]) = ([4e-6, 4e-6, 1e-4], [9e-6, 9e-6, 9e-6]);
+        let (r, q) = (
+            Vector3::<f64>::new(4e-6, 4e-6, 1e-4),
+            Vector3::<f64>::repeat(9e-6),
+        );
         let (runs, steps) = (200, 30);
         let mut nees_sum = 0.0;
         for _ in 0..runs {
-            let mut truth = [0.1, -0.05, 0.12];
-            let z0 = std::array::from_fn(|k| truth[k] + r[k].sqrt() * gaussian(&mut rng));
+            let mut truth = Vector3::new(0.1, -0.05, 0.12);
+            let z0 = truth + r.map(|v| v.sqrt() * gaussian(&mut rng));
             let mut f = Ekf::from_measurement(z0, r);
             for _ in 0..steps {
-                let delta = [-0.004, 0.002, -0.005];
-                for k in 0..3 {
-                    truth[k] += delta[k] + q[k].sqrt() * gaussian(&mut rng);
-                }
+                let delta = Vector3::new(-0.004, 0.002, -0.005);
+                truth += delta + q.map(|v| v.sqrt() * gaussian(&mut rng));
                 f.predict(delta, q);
-                let z = std::array::from_fn(|k| truth[k] + r[k].sqrt() * gaussian(&mut rng));
+                let z = truth + r.map(|v| v.sqrt() * gaussian(&mut rng));
                 f.update(z, r).expect("update");
             }
-            let err: [f64; 3] = std::array::from_fn(|k| truth[k] - f.mean[k]);
-            let p_inv_err = solve3(&f.cov, &err).expect("invertible");
-            nees_sum += (0..3).map(|k| err[k] * p_inv_err[k]).sum::<f64>();
+            let err = truth - f.mean;
+            nees_sum += err.dot(&solve3(&f.cov, &err).expect("invertible"));
         }
         // Mean NEES over 200 runs of a 3-D state: chi²(600)/200, 99 % interval ≈ [2.58, 3.46].
         let mean = nees_sum / runs as f64;
@@ -268,9 +246,115 @@ mod tests {
 
     #[test]
     fn a_singular_update_leaves_the_state_alone() {
-        let mut f = Ekf::from_measurement([0.1, 0.0, 0.0], [1e-4; 3]);
+        let mut f = Ekf::from_measurement(Vector3::new(0.1, 0.0, 0.0), Vector3::repeat(1e-4));
         let before = f.clone();
-        assert!(f.update([f64::NAN, 0.0, 0.0], [1e-4; 3]).is_none());
+        assert!(
+            f.update(Vector3::new(f64::NAN, 0.0, 0.0), Vector3::repeat(1e-4))
+                .is_none()
+        );
         assert_eq!(f, before);
+    }
+
+    /// The hand-written update this module replaced, kept as the oracle of its bits (with the
+    /// separately checked [`solve3`]): the new mean and covariance, row-major, and the NIS.
+    fn update_before(
+        mean: [f64; 3],
+        cov: [[f64; 3]; 3],
+        z: [f64; 3],
+        r: [f64; 3],
+    ) -> Option<Vec<f64>> {
+        let solve3 = |a: &[[f64; 3]; 3], b: &[f64; 3]| {
+            solve3(
+                &Matrix3::from_row_slice(a.as_flattened()),
+                &Vector3::from(*b),
+            )
+            .map(<[f64; 3]>::from)
+        };
+        let mut s = cov;
+        for k in 0..3 {
+            s[k][k] += r[k];
+        }
+        let innovation = [z[0] - mean[0], z[1] - mean[1], z[2] - mean[2]];
+        let s_inv_nu = solve3(&s, &innovation)?;
+        let nis = (0..3).map(|k| innovation[k] * s_inv_nu[k]).sum::<f64>();
+        let mut k_gain = [[0.0; 3]; 3];
+        for row in 0..3 {
+            k_gain[row] = solve3(&s, &cov[row])?;
+        }
+        let mut new_mean = mean;
+        for row in 0..3 {
+            new_mean[row] += (0..3).map(|c| k_gain[row][c] * innovation[c]).sum::<f64>();
+        }
+        let mut new_cov = [[0.0; 3]; 3];
+        for a in 0..3 {
+            for b in 0..3 {
+                new_cov[a][b] = cov[a][b] - (0..3).map(|c| k_gain[a][c] * cov[c][b]).sum::<f64>();
+            }
+        }
+        for a in 0..3 {
+            for b in 0..a {
+                let m = 0.5 * (new_cov[a][b] + new_cov[b][a]);
+                new_cov[a][b] = m;
+                new_cov[b][a] = m;
+            }
+        }
+        let out: Vec<f64> = new_mean
+            .into_iter()
+            .chain(new_cov.into_iter().flatten())
+            .collect();
+        out.iter()
+            .all(|v| v.is_finite())
+            .then(|| out.into_iter().chain([nis]).collect())
+    }
+
+    #[test]
+    fn the_update_keeps_the_hand_written_bits() {
+        use rand::RngExt;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+        let mut fused = 0;
+        for case in 0..500 {
+            // A covariance LLᵀ (some entries of L exactly zero), a measurement and its noise.
+            let l: [[f64; 3]; 3] = std::array::from_fn(|i| {
+                std::array::from_fn(|k| match (k <= i, rng.random_range(0..4)) {
+                    (false, _) | (true, 0) => 0.0,
+                    _ => 0.01 * gaussian(&mut rng),
+                })
+            });
+            let cov: [[f64; 3]; 3] = std::array::from_fn(|a| {
+                std::array::from_fn(|b| (0..3).map(|k| l[a][k] * l[b][k]).sum())
+            });
+            let mean: [f64; 3] = std::array::from_fn(|_| 0.1 * gaussian(&mut rng));
+            let z: [f64; 3] = std::array::from_fn(|k| {
+                if case % 7 == 0 {
+                    mean[k]
+                } else {
+                    0.1 * gaussian(&mut rng)
+                }
+            });
+            let r: [f64; 3] = std::array::from_fn(|_| [0.0, 4e-6, 1e-4][rng.random_range(0..3)]);
+            let want = update_before(mean, cov, z, r);
+            let mut f = Ekf {
+                mean: mean.into(),
+                cov: Matrix3::from_row_slice(cov.as_flattened()),
+            };
+            let got = f.update(z.into(), r.into()).map(|nis| {
+                f.mean
+                    .iter()
+                    .chain(f.cov.transpose().iter())
+                    .copied()
+                    .chain([nis])
+                    .collect::<Vec<_>>()
+            });
+            let bits = |v: Option<Vec<f64>>| {
+                v.map(|v| v.into_iter().map(f64::to_bits).collect::<Vec<_>>())
+            };
+            assert_eq!(
+                bits(got.clone()),
+                bits(want),
+                "mean {mean:?}, cov {cov:?}, z {z:?}, r {r:?}"
+            );
+            fused += usize::from(got.is_some());
+        }
+        assert!(fused > 400, "{fused} updates fused");
     }
 }

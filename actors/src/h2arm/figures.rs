@@ -12,12 +12,13 @@
 
 use std::collections::BTreeMap;
 
+use nalgebra::Vector3;
 use runtime_core::message::EpisodePhase;
 use runtime_core::record::Recorded;
 use runtime_core::report::{Figure, Report, Series, Style, Table};
 
 use super::msgs::Phase;
-use super::task::{error_of, norm};
+use super::task::error_of;
 
 /// Error levels for `steps_to_level`, m (0.18 m is the starting error, 0.03 m the goal).
 pub const LEVELS: [f64; 6] = [0.15, 0.12, 0.09, 0.06, 0.045, 0.03];
@@ -30,7 +31,7 @@ struct Episode {
     controller: u64,
     noise: f64,
     corner: u64,
-    errors: Vec<[f64; 3]>,
+    errors: Vec<Vector3<f64>>,
     outcome: Option<(u32, u64)>,
 }
 
@@ -79,7 +80,7 @@ fn episodes(messages: &[Recorded]) -> Vec<Episode> {
                 {
                     let r: Vec<f64> = r.iter().filter_map(|v| v.as_f64()).collect();
                     if r.len() == 3 {
-                        list[i].errors.push(error_of(&[r[0], r[1], r[2]]));
+                        list[i].errors.push(error_of(&[r[0], r[1], r[2]]).into());
                     }
                 }
             }
@@ -185,7 +186,7 @@ pub fn report(messages: &[Recorded]) -> Option<Report> {
                         .errors
                         .iter()
                         .enumerate()
-                        .map(|(s, r)| (s as f64, norm(r)))
+                        .map(|(s, r)| (s as f64, r.norm()))
                         .collect(),
                 })
                 .collect(),
@@ -199,7 +200,7 @@ pub fn report(messages: &[Recorded]) -> Option<Report> {
                 .filter_map(|&level| {
                     let steps: Vec<usize> = list
                         .iter()
-                        .filter_map(|e| e.errors.iter().position(|r| norm(r) < level))
+                        .filter_map(|e| e.errors.iter().position(|r| r.norm() < level))
                         .collect();
                     (!steps.is_empty()).then(|| {
                         (

@@ -14,6 +14,7 @@
 //! Each episode's time is its steps × [`STEP_S`] of simulated motion plus the decision time
 //! the controller measured (run metrics `decision.*`), which is what makes BSP's cost show.
 
+use nalgebra::Vector3;
 use runtime_core::message::{EpisodeEvent, EpisodePhase};
 use runtime_core::{
     Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
@@ -25,7 +26,7 @@ use super::gru::ModelSpec;
 use super::msgs::{BlobObservation, EpisodeSetup, ModelStatus, Phase};
 use super::policy::check_models;
 use super::report::{EpisodeResult, SetResult, paper_row, table};
-use super::task::{STEP_S, error_of, norm};
+use super::task::{STEP_S, error_of};
 
 /// The collection phase.
 #[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
@@ -486,7 +487,7 @@ impl Actor for Study {
                 continue; // from before the reset
             }
             let error = if obs.visible == 1 {
-                norm(&error_of(&obs.r))
+                Vector3::from(error_of(&obs.r)).norm()
             } else {
                 f64::INFINITY
             };

@@ -16,11 +16,6 @@ pub fn error_of(r: &V3) -> V3 {
     [r[0], r[1], r[2] - TARGET_DEPTH]
 }
 
-/// Euclidean norm.
-pub fn norm(v: &V3) -> f64 {
-    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
-}
-
 /// Signs `(x, y)` of the image corner `corner` (1..=4): Ref1 top right, Ref2 bottom left,
 /// Ref3 top left, Ref4 bottom right (image y points down).
 pub fn corner_signs(corner: u64) -> (f64, f64) {
@@ -53,7 +48,7 @@ mod tests {
     fn start_positions_lie_in_their_corner_at_the_initial_error() {
         for corner in 1..=4 {
             let r = start_position(corner, 0.8, 0.8, 0.18);
-            assert!((norm(&error_of(&r)) - 0.18).abs() < 1e-9);
+            assert!((nalgebra::Vector3::from(error_of(&r)).norm() - 0.18).abs() < 1e-9);
             let (sx, sy) = corner_signs(corner);
             assert!(r[0] * sx > 0.0 && r[1] * sy > 0.0 && r[2] > TARGET_DEPTH);
             assert!((r[0] / r[2]).abs() < HALF_FOV_TAN[0] && (r[1] / r[2]).abs() < HALF_FOV_TAN[1]);

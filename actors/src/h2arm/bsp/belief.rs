@@ -14,14 +14,11 @@
 //! `Σ c_u|u_k|² + Σ c_m|m_k|² + c_T|m_S|² + c_Σ Σ tr Σ_k + barrier(|u_k| > u_max)` is minimised
 //! by gradient descent with central-difference gradients and Armijo backtracking.
 
+use nalgebra::{Matrix3, Vector3};
+
 use crate::h2arm::camera::{measurement_sigma, visible_fraction};
 use crate::h2arm::kinematics::solve3;
 use crate::h2arm::task::TARGET_DEPTH;
-
-/// 3-vector.
-pub type V3 = [f64; 3];
-/// 3×3 matrix.
-pub type M3 = [[f64; 3]; 3];
 
 /// Tuning of the planner.
 #[derive(Clone, Debug, PartialEq, serde::Deserialize, schemars::JsonSchema)]
@@ -103,63 +100,70 @@ impl Default for PlannerConfig {
 }
 
 /// The camera noise (variances) the planner expects at error `e`, plus `injected` variance.
-pub fn measurement_variance(e: &V3, injected: f64) -> V3 {
+pub fn measurement_variance(e: &Vector3<f64>, injected: f64) -> Vector3<f64> {
     let r = [e[0], e[1], e[2] + TARGET_DEPTH];
     // A blob the camera cannot see tells almost nothing: treat it as very noisy, smoothly.
     let visible = visible_fraction(&r).max(0.02);
-    measurement_sigma(&r, visible).map(|s| s * s + injected)
+    Vector3::from(measurement_sigma(&r, visible)).map(|s| s * s + injected)
 }
 
-fn trace(m: &M3) -> f64 {
-    m[0][0] + m[1][1] + m[2][2]
+/// The trace of a covariance, summed like `Σ₀₀ + Σ₁₁ + Σ₂₂` (nalgebra's `trace` starts from
+/// `+0`, which differs for a diagonal of `−0`s).
+fn trace(m: &Matrix3<f64>) -> f64 {
+    m.diagonal().iter().sum()
 }
 
 /// One step of the belief covariance under control `u`, arriving at mean `next`.
-pub fn propagate(cov: &M3, u: &V3, next: &V3, cfg: &PlannerConfig, injected: f64) -> M3 {
+pub fn propagate(
+    cov: &Matrix3<f64>,
+    u: &Vector3<f64>,
+    next: &Vector3<f64>,
+    cfg: &PlannerConfig,
+    injected: f64,
+) -> Matrix3<f64> {
+    let q = u.map(|uk| cfg.process_noise.powi(2) + (cfg.motion_noise * uk).powi(2));
     let mut gamma = *cov;
-    for k in 0..3 {
-        gamma[k][k] += cfg.process_noise.powi(2) + (cfg.motion_noise * u[k]).powi(2);
-    }
-    let r = measurement_variance(next, injected);
+    gamma.set_diagonal(&(cov.diagonal() + q));
     let mut s = gamma;
-    for k in 0..3 {
-        s[k][k] += r[k];
-    }
+    s.set_diagonal(&(gamma.diagonal() + measurement_variance(next, injected)));
     // Σ' = Γ − Γ S⁻¹ Γ, column by column.
     let mut out = gamma;
     for c in 0..3 {
-        let col = [gamma[0][c], gamma[1][c], gamma[2][c]];
-        let Some(x) = solve3(&s, &col) else {
+        let Some(x) = solve3(&s, &gamma.column(c).into_owned()) else {
             return gamma;
         };
-        for row in 0..3 {
-            out[row][c] -= (0..3).map(|k| gamma[row][k] * x[k]).sum::<f64>();
-        }
+        out.set_column(c, &(out.column(c) - gamma * x));
     }
     out
 }
 
 /// The cost of waypoints `w` (flattened, 3 per step) from belief `(m0, cov0)`, and the
 /// covariance traces along the way.
-pub fn cost(m0: &V3, cov0: &M3, w: &[f64], cfg: &PlannerConfig, injected: f64) -> (f64, Vec<f64>) {
+pub fn cost(
+    m0: &Vector3<f64>,
+    cov0: &Matrix3<f64>,
+    w: &[f64],
+    cfg: &PlannerConfig,
+    injected: f64,
+) -> (f64, Vec<f64>) {
     let mut total = 0.0;
     let (mut prev, mut cov) = (*m0, *cov0);
     let mut traces = Vec::with_capacity(w.len() / 3);
     for chunk in w.chunks_exact(3) {
-        let m = [chunk[0], chunk[1], chunk[2]];
-        let u = [m[0] - prev[0], m[1] - prev[1], m[2] - prev[2]];
-        let u2 = u.iter().map(|x| x * x).sum::<f64>();
+        let m = Vector3::from_column_slice(chunk);
+        let u = m - prev;
+        let u2 = u.norm_squared();
         total += cfg.control_weight * u2;
         let excess = (u2.sqrt() - cfg.step_max).max(0.0);
         total += 1e4 * excess * excess;
-        total += cfg.error_weight * m.iter().map(|x| x * x).sum::<f64>();
+        total += cfg.error_weight * m.norm_squared();
         cov = propagate(&cov, &u, &m, cfg, injected);
         let tr = trace(&cov);
         total += cfg.uncertainty_weight * tr;
         traces.push(tr);
         prev = m;
     }
-    total += cfg.terminal_weight * prev.iter().map(|x| x * x).sum::<f64>();
+    total += cfg.terminal_weight * prev.norm_squared();
     (total, traces)
 }
 
@@ -167,7 +171,7 @@ pub fn cost(m0: &V3, cov0: &M3, w: &[f64], cfg: &PlannerConfig, injected: f64) -
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlanResult {
     /// The mean after each step.
-    pub waypoints: Vec<V3>,
+    pub waypoints: Vec<Vector3<f64>>,
     /// Covariance trace after each step.
     pub traces: Vec<f64>,
     /// Final cost.
@@ -178,9 +182,14 @@ pub struct PlanResult {
 
 /// Plans from belief `(m0, cov0)`: straight-line initial guess at the largest step, then
 /// gradient descent on the transcribed problem.
-pub fn plan(m0: &V3, cov0: &M3, cfg: &PlannerConfig, injected: f64) -> PlanResult {
+pub fn plan(
+    m0: &Vector3<f64>,
+    cov0: &Matrix3<f64>,
+    cfg: &PlannerConfig,
+    injected: f64,
+) -> PlanResult {
     let n = cfg.horizon.max(1);
-    let dist = m0.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let dist = m0.norm();
     let mut w = Vec::with_capacity(3 * n);
     for k in 1..=n {
         let travelled = (k as f64 * cfg.step_max * 0.9).min(dist);
@@ -232,7 +241,7 @@ pub fn plan(m0: &V3, cov0: &M3, cfg: &PlannerConfig, injected: f64) -> PlanResul
     }
     let (value, traces) = cost(m0, cov0, &w, cfg, injected);
     PlanResult {
-        waypoints: w.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        waypoints: w.chunks_exact(3).map(Vector3::from_column_slice).collect(),
         traces,
         cost: value,
         iterations,
@@ -250,25 +259,20 @@ pub fn lqr_gain(q: f64, r: f64) -> f64 {
 mod tests {
     use super::*;
 
-    fn cov(v: f64) -> M3 {
-        [[v, 0.0, 0.0], [0.0, v, 0.0], [0.0, 0.0, v]]
+    fn cov(v: f64) -> Matrix3<f64> {
+        Matrix3::from_diagonal_element(v)
     }
 
     #[test]
     fn plans_reach_the_goal_within_the_step_limit() {
         let cfg = PlannerConfig::default();
-        let m0 = [0.09, -0.07, 0.13];
+        let m0 = Vector3::new(0.09, -0.07, 0.13);
         let p = plan(&m0, &cov(1e-4), &cfg, 0.0);
         let last = p.waypoints.last().expect("waypoints");
-        assert!(
-            last.iter().map(|x| x * x).sum::<f64>().sqrt() < 0.01,
-            "ends near the goal: {last:?}"
-        );
+        assert!(last.norm() < 0.01, "ends near the goal: {last:?}");
         let mut prev = m0;
         for w in &p.waypoints {
-            let step =
-                ((w[0] - prev[0]).powi(2) + (w[1] - prev[1]).powi(2) + (w[2] - prev[2]).powi(2))
-                    .sqrt();
+            let step = (w - prev).norm();
             assert!(step <= cfg.step_max * 1.05, "step {step}");
             prev = *w;
         }
@@ -297,13 +301,82 @@ mod tests {
     #[test]
     fn observing_reduces_uncertainty_and_noise_raises_it() {
         let cfg = PlannerConfig::default();
-        let c = propagate(&cov(1e-2), &[0.0; 3], &[0.0; 3], &cfg, 0.0);
+        let still = Vector3::zeros();
+        let c = propagate(&cov(1e-2), &still, &still, &cfg, 0.0);
         assert!(
             trace(&c) < 3e-2,
             "a good observation shrinks the covariance"
         );
-        let noisy = propagate(&cov(1e-2), &[0.0; 3], &[0.0; 3], &cfg, 1e-3);
+        let noisy = propagate(&cov(1e-2), &still, &still, &cfg, 1e-3);
         assert!(trace(&noisy) > trace(&c));
+    }
+
+    /// The hand-written propagation this module replaced, kept as the oracle of its bits
+    /// (with the separately checked [`solve3`]).
+    fn propagate_before(
+        cov: &[[f64; 3]; 3],
+        u: &[f64; 3],
+        next: &[f64; 3],
+        cfg: &PlannerConfig,
+        injected: f64,
+    ) -> [[f64; 3]; 3] {
+        let mut gamma = *cov;
+        for k in 0..3 {
+            gamma[k][k] += cfg.process_noise.powi(2) + (cfg.motion_noise * u[k]).powi(2);
+        }
+        let r = measurement_variance(&Vector3::from(*next), injected);
+        let mut s = gamma;
+        for k in 0..3 {
+            s[k][k] += r[k];
+        }
+        let mut out = gamma;
+        for c in 0..3 {
+            let col = Vector3::new(gamma[0][c], gamma[1][c], gamma[2][c]);
+            let Some(x) = solve3(&Matrix3::from_row_slice(s.as_flattened()), &col) else {
+                return gamma;
+            };
+            for row in 0..3 {
+                out[row][c] -= (0..3).map(|k| gamma[row][k] * x[k]).sum::<f64>();
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_belief_propagation_keeps_the_hand_written_bits() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+        let cfg = PlannerConfig::default();
+        for case in 0..500 {
+            let mut cov: [[f64; 3]; 3] =
+                std::array::from_fn(|_| std::array::from_fn(|_| 1e-3 * rng.random::<f64>()));
+            if case % 3 == 0 {
+                cov[0][1] = 0.0;
+                cov[2][0] = -0.0;
+            }
+            let u: [f64; 3] = std::array::from_fn(|_| 0.03 * (2.0 * rng.random::<f64>() - 1.0));
+            let next: [f64; 3] = std::array::from_fn(|_| 0.2 * (2.0 * rng.random::<f64>() - 1.0));
+            let injected = [0.0, 1e-4][case % 2];
+            let want = propagate_before(&cov, &u, &next, &cfg, injected);
+            let got = propagate(
+                &Matrix3::from_row_slice(cov.as_flattened()),
+                &u.into(),
+                &next.into(),
+                &cfg,
+                injected,
+            );
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                bits(got.transpose().as_slice()),
+                bits(want.as_flattened()),
+                "{cov:?} {u:?} {next:?}"
+            );
+            let diagonal = [want[0][0], want[1][1], want[2][2]];
+            assert_eq!(
+                trace(&got).to_bits(),
+                (diagonal[0] + diagonal[1] + diagonal[2]).to_bits()
+            );
+        }
     }
 
     #[test]

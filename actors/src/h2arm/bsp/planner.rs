@@ -8,13 +8,14 @@
 
 use std::time::{Duration, Instant};
 
+use nalgebra::{Matrix3, Vector3};
 use runtime_core::message::Belief;
 use runtime_core::{
     Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
 };
 use serde::Deserialize;
 
-use super::belief::{M3, PlannerConfig, plan};
+use super::belief::{PlannerConfig, plan};
 use crate::h2arm::msgs::{EpisodeSetup, MAX_WAYPOINTS, Plan};
 use crate::h2arm::noise::spectrum_integral;
 
@@ -117,14 +118,8 @@ impl Actor for Planner {
         }
         let w = self.setup.latest().map_or(0.0, |s| s.noise_scale);
         let injected = w * w * spectrum_integral(self.p.wind_speed);
-        let m0 = [req.mean[0], req.mean[1], req.mean[2]];
-        let cov0: M3 = std::array::from_fn(|r| {
-            [
-                req.covariance[r][0],
-                req.covariance[r][1],
-                req.covariance[r][2],
-            ]
-        });
+        let m0 = Vector3::from_column_slice(&req.mean[..3]);
+        let cov0 = Matrix3::from_fn(|r, c| req.covariance[r][c]);
         let started = Instant::now();
         let result = plan(&m0, &cov0, &self.p.config, injected);
         let compute_s = started.elapsed().as_secs_f64();
@@ -135,7 +130,7 @@ impl Actor for Planner {
             episode: ctx.episode(),
             request: req.header.seq,
             len: result.waypoints.len().min(MAX_WAYPOINTS) as u64,
-            start: m0,
+            start: m0.into(),
             cost: result.cost,
             ..Default::default()
         };
@@ -146,7 +141,7 @@ impl Actor for Planner {
             .take(MAX_WAYPOINTS)
             .enumerate()
         {
-            out.waypoints[k] = *w;
+            out.waypoints[k] = (*w).into();
             out.covariance_trace[k] = *t;
         }
         self.plan_out.publish(out)?;

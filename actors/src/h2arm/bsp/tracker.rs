@@ -9,6 +9,7 @@
 
 use std::time::{Duration, Instant};
 
+use nalgebra::Vector3;
 use runtime_core::message::{Belief, Command, CommandMode};
 use runtime_core::{
     Actor, ActorError, BuildError, Context, Input, Output, ParamError, Params, PortSpec, Ports,
@@ -18,7 +19,7 @@ use serde::Deserialize;
 
 use super::belief::lqr_gain;
 use crate::h2arm::msgs::{BlobObservation, EpisodeSetup, Phase, Plan};
-use crate::h2arm::task::{STEP_S, error_of, norm};
+use crate::h2arm::task::{STEP_S, error_of};
 
 /// Parameters of [`Tracker`].
 #[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
@@ -166,23 +167,22 @@ impl Actor for Tracker {
             }
             return self.hold();
         };
-        let m = [belief.mean[0], belief.mean[1], belief.mean[2]];
+        let m = Vector3::from_column_slice(&belief.mean[..3]);
         let len = plan.len as usize;
-        let here = if k == 0 {
+        let here = Vector3::from(if k == 0 {
             plan.start
         } else {
             plan.waypoints[(k - 1).min(len - 1)]
-        };
-        let next = plan.waypoints[k.min(len - 1)];
-        let dist = |a: &[f64; 3], b: &[f64; 3]| norm(&[a[0] - b[0], a[1] - b[1], a[2] - b[2]]);
+        });
+        let next = Vector3::from(plan.waypoints[k.min(len - 1)]);
         let measured = self
             .observation
             .latest()
             .filter(|o| o.visible == 1)
-            .map(|o| error_of(&o.r));
-        let cause = if dist(&m, &here) > self.p.xi_belief {
+            .map(|o| Vector3::from(error_of(&o.r)));
+        let cause = if (m - here).norm() > self.p.xi_belief {
             Some(0)
-        } else if measured.is_some_and(|e| dist(&e, &here) > self.p.xi_error) {
+        } else if measured.is_some_and(|e| (e - here).norm() > self.p.xi_error) {
             Some(1)
         } else if k + 1 >= len {
             Some(2)
@@ -196,15 +196,14 @@ impl Actor for Tracker {
             self.ask(ctx, &belief)?;
         }
         let gain = lqr_gain(self.p.lqr_q, self.p.lqr_r);
-        let mut eta: [f64; 3] =
-            std::array::from_fn(|i| ((next[i] - here[i]) + gain * (here[i] - m[i])) / STEP_S);
-        let speed = norm(&eta);
+        let mut eta = ((next - here) + (here - m) * gain) / STEP_S;
+        let speed = eta.norm();
         if speed > self.p.eta_max {
-            eta.iter_mut().for_each(|v| *v *= self.p.eta_max / speed);
+            eta *= self.p.eta_max / speed;
         }
         self.active = Some((plan, k + 1));
         self.command
-            .publish(Command::new(CommandMode::Cartesian, &eta))?;
+            .publish(Command::new(CommandMode::Cartesian, eta.as_slice()))?;
         ctx.metrics()
             .record("decision.teacher", started.elapsed().as_secs_f64());
         Ok(())
