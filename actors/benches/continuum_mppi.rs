@@ -153,7 +153,7 @@ fn python_timings() -> Result<(String, [f64; 2], [f64; 2]), String> {
     Ok((version, row("jacobian")?, row("full")?))
 }
 
-/// Full ANODE rollouts with the model's batches on the GPU (`--features cuda`).
+/// Full ANODE rollouts with the model's batches on the GPU (the default `cuda` feature).
 #[cfg(feature = "cuda")]
 fn gpu_row(weights: &actors::continuum::model::Weights) -> Result<Timing, String> {
     let name = actors::continuum::gpu::probe().map_err(|e| e.to_string())?;
@@ -173,7 +173,10 @@ fn gpu_row(weights: &actors::continuum::model::Weights) -> Result<Timing, String
 
 #[cfg(not(feature = "cuda"))]
 fn gpu_row(_: &actors::continuum::model::Weights) -> Result<Timing, String> {
-    Err("not built with the `cuda` feature (cargo bench -p actors --features cuda --bench continuum_mppi)".into())
+    Err(
+        "built without the `cuda` feature (it is on by default: drop `--no-default-features`)"
+            .into(),
+    )
 }
 
 fn main() {

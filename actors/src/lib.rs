@@ -16,6 +16,8 @@ pub mod demo;
 pub mod fastmath;
 pub mod h2arm;
 pub mod nn;
+#[cfg(test)]
+mod oracle;
 
 use runtime_core::Registry;
 

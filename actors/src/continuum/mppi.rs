@@ -196,8 +196,8 @@ impl MppiParams {
         if self.device == ComputeDevice::Cuda && !cfg!(feature = "cuda") {
             return Err(ParamError::new(
                 f("device"),
-                "`cuda` needs the runtime built with the `cuda` feature \
-                 (cargo run --release -p runtime-cli --features cuda -- up …)",
+                "`cuda` needs the actors crate's `cuda` feature, which this build left out \
+                 (it is on by default: drop `--no-default-features`)",
             ));
         }
         Ok(())
@@ -504,6 +504,7 @@ fn inverse3(a: &Matrix3<f64>) -> Option<Matrix3<f64>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::oracle::{bits, draw};
 
     #[test]
     fn the_gpu_is_refused_where_it_is_not_built() {
@@ -517,7 +518,7 @@ mod tests {
         } else {
             let e = checked.expect_err("no cuda feature").to_string();
             assert!(
-                e.contains("mppi.device") && e.contains("--features cuda"),
+                e.contains("mppi.device") && e.contains("`cuda` feature"),
                 "{e}"
             );
         }
@@ -595,21 +596,6 @@ mod tests {
                     .clamp(-bound, bound)
             }))
         }
-    }
-
-    /// Mostly uniform in `±scale`, with exact zeros of both signs and ones mixed in.
-    fn draw(rng: &mut impl rand::Rng, scale: f64) -> f64 {
-        use rand::RngExt;
-        match rng.random_range(0..10) {
-            0 => 0.0,
-            1 => -0.0,
-            2 => 1.0,
-            _ => scale * (2.0 * rng.random::<f64>() - 1.0),
-        }
-    }
-
-    fn bits(v: impl IntoIterator<Item = f64>) -> Vec<u64> {
-        v.into_iter().map(f64::to_bits).collect()
     }
 
     #[test]

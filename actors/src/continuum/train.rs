@@ -15,6 +15,7 @@
 //! weights are kept, and training stops after `patience` measurements without improvement.
 
 use candle_core::{DType, Device, Tensor};
+use runtime_core::ParamError;
 use serde::Deserialize;
 
 use super::model::{ModelKind, ModelSpec, Weights, fit_normalisation};
@@ -126,23 +127,26 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
-    /// Checks the settings.
-    pub fn check(&self) -> Result<(), String> {
-        if self.iterations == 0
-            || self.batch_size == 0
-            || self.validate_every == 0
-            || self.patience == 0
-        {
-            return Err("iterations, batch_size, validate_every and patience must be ≥ 1".into());
+    /// Checks the settings; `at` is where they sit in the parameters (`anode`), for the error.
+    pub fn check(&self, at: &str) -> Result<(), ParamError> {
+        for (name, n) in [
+            ("iterations", self.iterations),
+            ("batch_size", self.batch_size),
+            ("validate_every", self.validate_every),
+            ("patience", self.patience),
+            ("validation_points", self.validation_points),
+        ] {
+            if n == 0 {
+                return Err(ParamError::new(format!("{at}.{name}"), "must be ≥ 1"));
+            }
         }
-        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
-            return Err("learning_rate must be > 0".into());
-        }
-        if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
-            return Err("weight_decay must be ≥ 0".into());
-        }
-        if self.validation_points == 0 || self.points <= self.validation_points {
-            return Err("points must exceed validation_points ≥ 1".into());
+        ParamError::positive(&format!("{at}.learning_rate"), self.learning_rate)?;
+        ParamError::non_negative(&format!("{at}.weight_decay"), self.weight_decay)?;
+        if self.points <= self.validation_points {
+            return Err(ParamError::new(
+                format!("{at}.points"),
+                format!("must exceed validation_points ({})", self.validation_points),
+            ));
         }
         Ok(())
     }

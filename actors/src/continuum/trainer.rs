@@ -61,7 +61,7 @@ fn default_cost() -> f64 {
 pub fn check_models(models: &[ModelSpec]) -> Result<(), ParamError> {
     for (i, m) in models.iter().enumerate() {
         m.check()
-            .map_err(|e| ParamError::new(format!("models.{i}"), e))?;
+            .map_err(|e| ParamError::new(format!("models.{i}"), e.to_string()))?;
         if models[..i].iter().any(|o| o.kind == m.kind) {
             return Err(ParamError::new(
                 format!("models.{i}"),
@@ -75,12 +75,8 @@ pub fn check_models(models: &[ModelSpec]) -> Result<(), ParamError> {
 impl Params for TrainerParams {
     fn validate(&self) -> Result<(), ParamError> {
         check_models(&self.models)?;
-        self.anode
-            .check()
-            .map_err(|e| ParamError::new("anode", e))?;
-        self.baselines
-            .check()
-            .map_err(|e| ParamError::new("baselines", e))?;
+        self.anode.check("anode")?;
+        self.baselines.check("baselines")?;
         ParamError::non_negative("cost_per_step_us", self.cost_per_step_us)
     }
 }

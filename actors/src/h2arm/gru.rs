@@ -67,27 +67,21 @@ impl ModelSpec {
         )
     }
 
-    /// Checks sizes (for parameter validation).
-    pub fn check(&self) -> Result<(), String> {
+    /// Checks the name and sizes (for parameter validation).
+    pub fn check(&self) -> Result<(), SpecError> {
         if self.name.is_empty()
             || !self
                 .name
                 .bytes()
                 .all(|b| b.is_ascii_alphanumeric() || b == b'_')
         {
-            return Err(format!(
-                "model name `{}`: use letters, digits and `_`",
-                self.name
-            ));
+            return Err(SpecError::Name(self.name.clone()));
         }
         if !(1..=8).contains(&self.layers)
             || !(1..=1024).contains(&self.hidden)
             || !(1..=16).contains(&self.regressor)
         {
-            return Err(format!(
-                "model `{}`: layers 1..=8, hidden 1..=1024, regressor 1..=16",
-                self.name
-            ));
+            return Err(SpecError::Size(self.name.clone()));
         }
         Ok(())
     }
@@ -117,6 +111,17 @@ impl ModelSpec {
             version,
         })
     }
+}
+
+/// Why a policy model's name or sizes were refused.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum SpecError {
+    /// Empty, or a character outside letters, digits and `_` (the name is part of file names).
+    #[error("model name `{0}`: use letters, digits and `_`")]
+    Name(String),
+    /// A size outside what the engine supports.
+    #[error("model `{0}`: layers 1..=8, hidden 1..=1024, regressor 1..=16")]
+    Size(String),
 }
 
 impl Architecture for ModelSpec {

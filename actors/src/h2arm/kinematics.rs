@@ -170,6 +170,7 @@ pub const HOME: [f64; 4] = [0.0, 0.9, -1.5, 0.03];
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::oracle::{bits, draw};
 
     #[test]
     fn camera_axes_are_orthonormal_and_right_handed() {
@@ -344,21 +345,6 @@ mod tests {
         }
     }
 
-    /// Mostly uniform in `±scale`, with exact zeros of both signs and ones mixed in.
-    fn draw(rng: &mut impl rand::Rng, scale: f64) -> f64 {
-        use rand::RngExt;
-        match rng.random_range(0..10) {
-            0 => 0.0,
-            1 => -0.0,
-            2 => 1.0,
-            _ => scale * (2.0 * rng.random::<f64>() - 1.0),
-        }
-    }
-
-    fn bits<'a>(v: impl IntoIterator<Item = &'a f64>) -> Vec<u64> {
-        v.into_iter().map(|x| x.to_bits()).collect()
-    }
-
     #[test]
     fn solve3_keeps_cramers_bits() {
         use rand::SeedableRng;
@@ -376,11 +362,7 @@ mod tests {
                 &Matrix3::from_row_slice(a.as_flattened()),
                 &Vector3::from(b),
             );
-            assert_eq!(
-                got.map(|x| bits(&x)),
-                want.map(|x| bits(&x)),
-                "{a:?} x = {b:?}"
-            );
+            assert_eq!(got.map(|x| bits(&x)), want.map(bits), "{a:?} x = {b:?}");
             regular += usize::from(got.is_some());
         }
         assert!(regular > 800, "{regular} regular cases");
@@ -405,10 +387,10 @@ mod tests {
             let r_dot = std::array::from_fn(|_| draw(&mut rng, 0.05));
             let damping = [0.0, 1e-4, 1e-2][case % 3];
             let blob = world_point(&q, &r);
-            assert_eq!(bits(&blob), bits(&before::world_point(&q, &r)));
+            assert_eq!(bits(blob), bits(before::world_point(&q, &r)));
             assert_eq!(
-                bits(&blob_in_camera(&q, &blob)),
-                bits(&before::blob_in_camera(&q, &blob))
+                bits(blob_in_camera(&q, &blob)),
+                bits(before::blob_in_camera(&q, &blob))
             );
             let j = image_jacobian(&q, &r);
             assert_eq!(
@@ -416,8 +398,8 @@ mod tests {
                 bits(before::image_jacobian(&q, &r).as_flattened())
             );
             assert_eq!(
-                bits(&inverse_kinematics(&q, &r, &r_dot, damping)),
-                bits(&before::inverse_kinematics(&q, &r, &r_dot, damping)),
+                bits(inverse_kinematics(&q, &r, &r_dot, damping)),
+                bits(before::inverse_kinematics(&q, &r, &r_dot, damping)),
                 "q = {q:?}, r = {r:?}, ṙ = {r_dot:?}, λ = {damping}"
             );
         }

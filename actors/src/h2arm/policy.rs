@@ -63,7 +63,7 @@ pub fn check_models(models: &[ModelSpec]) -> Result<(), ParamError> {
     }
     for (i, m) in models.iter().enumerate() {
         m.check()
-            .map_err(|e| ParamError::new(format!("models.{i}"), e))?;
+            .map_err(|e| ParamError::new(format!("models.{i}"), e.to_string()))?;
         if models[..i].iter().any(|o| o.name == m.name) {
             return Err(ParamError::new(
                 format!("models.{i}.name"),

@@ -400,24 +400,31 @@ mod tests {
         }
     }
 
-    /// Backpropagation through the convolutions and the pooling agrees with central
-    /// differences of the loss.
-    #[test]
-    fn gradients_match_finite_differences() {
+    /// A two-layer network over 24-sample signals (convolution `stride`), and `batch` smooth
+    /// signals for it.
+    fn small_net(stride: usize, batch: usize) -> (ConvSpec, ConvNet, Tensor) {
         let spec = ConvSpec {
             length: 24,
             channels: vec![1, 4, 2],
             kernel: 3,
-            stride: 2,
+            stride,
             pool: 2,
             activation: Activation::Tanh,
         };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
         let net = ConvNet::new(&spec, &mut rng).expect("net");
-        let xs: Vec<f32> = (0..4 * 24)
+        let xs: Vec<f32> = (0..batch * 24)
             .map(|i| ((i / 24) as f32 * 0.3 + (i % 24) as f32 * 0.2).sin())
             .collect();
-        let x = Tensor::from_slice(&xs, (4, 1, 24), &Device::Cpu).expect("x");
+        let x = Tensor::from_slice(&xs, (batch, 1, 24), &Device::Cpu).expect("x");
+        (spec, net, x)
+    }
+
+    /// Backpropagation through the convolutions and the pooling agrees with central
+    /// differences of the loss.
+    #[test]
+    fn gradients_match_finite_differences() {
+        let (_, net, x) = small_net(2, 4);
         let loss = |net: &ConvNet| {
             net.forward(&x)
                 .and_then(|y| (y - 0.25)?.sqr()?.mean_all())
@@ -450,21 +457,8 @@ mod tests {
 
     #[test]
     fn training_through_the_pooling_fits_a_target() {
-        let spec = ConvSpec {
-            length: 24,
-            channels: vec![1, 4, 2],
-            kernel: 3,
-            stride: 1,
-            pool: 2,
-            activation: Activation::Tanh,
-        };
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
-        let net = ConvNet::new(&spec, &mut rng).expect("net");
         let batch = 16;
-        let xs: Vec<f32> = (0..batch * 24)
-            .map(|i| ((i / 24) as f32 * 0.3 + (i % 24) as f32 * 0.2).sin())
-            .collect();
-        let x = Tensor::from_slice(&xs, (batch, 1, 24), &Device::Cpu).expect("x");
+        let (spec, net, x) = small_net(1, batch);
         let y = Tensor::zeros(
             (batch, spec.output()),
             candle_core::DType::F32,

@@ -23,23 +23,12 @@ macro_rules! simd_forward {
         $(#[$doc])*
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = $feature)]
-        $vis fn $name(
-            &self,
-            rows: usize,
-            x: &[f32],
-            stride_in: usize,
-            row_bias: Option<&[f32]>,
-            out: &mut [f32],
-            act: Option<Activation>,
-        ) {
-            let (wt, input, bias) = (&self.wt, self.input, &self.bias);
+        $vis fn $name(&self, rows: Rows<'_>, act: Option<Activation>, out: &mut [f32]) {
             // SAFETY: this function is only called where the CPU has the features.
             unsafe {
                 match self.output {
-                    $($width => simd::$kernel::<$v, $r>(
-                        wt, input, bias, row_bias, x, stride_in, rows, out, act,
-                    ),)*
-                    _ => self.forward_portable(rows, x, stride_in, row_bias, out, act),
+                    $($width => simd::$kernel::<$v, $r>(self, rows, act, out),)*
+                    _ => self.forward_portable(rows, act, out),
                 }
             }
         }
@@ -52,6 +41,37 @@ pub const LANES: usize = 8;
 /// Rounds `n` up to a multiple of [`LANES`].
 pub fn padded(n: usize) -> usize {
     n.div_ceil(LANES) * LANES
+}
+
+/// The rows of one call: `count` rows of `x`, `stride` values apart (a row may be wider than
+/// the layer's input: the layer reads its first `input` values).
+#[derive(Clone, Copy, Debug)]
+pub struct Rows<'a> {
+    /// How many rows.
+    pub count: usize,
+    /// The rows, one after another.
+    pub x: &'a [f32],
+    /// From one row's start to the next's.
+    pub stride: usize,
+    /// A per-row bias (`count` × the layer's padded outputs) instead of the layer's own.
+    pub bias: Option<&'a [f32]>,
+}
+
+impl<'a> Rows<'a> {
+    /// `count` rows of `x`, `stride` apart, starting from the layer's own bias.
+    pub fn new(count: usize, x: &'a [f32], stride: usize) -> Self {
+        Self {
+            count,
+            x,
+            stride,
+            bias: None,
+        }
+    }
+
+    /// The same rows, starting from `bias` (per row) where it is given.
+    pub fn with_bias(self, bias: Option<&'a [f32]>) -> Self {
+        Self { bias, ..self }
+    }
 }
 
 /// One linear layer for batched inference.
@@ -86,34 +106,25 @@ impl Dense {
         }
     }
 
-    /// `out[r] = act(x[r] · W + bias_r)` for `rows` rows; `x` rows are `stride_in` apart; the
-    /// bias of row r is `row_bias[r]` if given (a per-row bias of `output` values), else the
-    /// layer's own; no activation where `act` is `None`.
-    pub fn forward(
-        &self,
-        rows: usize,
-        x: &[f32],
-        stride_in: usize,
-        row_bias: Option<&[f32]>,
-        out: &mut [f32],
-        act: Option<Activation>,
-    ) {
+    /// `out[r] = act(x[r] · W + bias_r)` for each of the rows; the bias of row r is the rows'
+    /// own where given, else the layer's; no activation where `act` is `None`.
+    pub fn forward(&self, rows: Rows<'_>, act: Option<Activation>, out: &mut [f32]) {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f") {
                 // SAFETY: the CPU has the features the function is compiled for.
-                unsafe { self.forward_avx512(rows, x, stride_in, row_bias, out, act) };
+                unsafe { self.forward_avx512(rows, act, out) };
                 return;
             }
             if std::arch::is_x86_feature_detected!("avx2")
                 && std::arch::is_x86_feature_detected!("fma")
             {
                 // SAFETY: the CPU has the features the function is compiled for.
-                unsafe { self.forward_avx2(rows, x, stride_in, row_bias, out, act) };
+                unsafe { self.forward_avx2(rows, act, out) };
                 return;
             }
         }
-        self.forward_portable(rows, x, stride_in, row_bias, out, act);
+        self.forward_portable(rows, act, out);
     }
 
     simd_forward!(
@@ -130,41 +141,35 @@ impl Dense {
     #[inline(always)]
     pub(crate) fn forward_portable(
         &self,
-        rows: usize,
-        x: &[f32],
-        stride_in: usize,
-        row_bias: Option<&[f32]>,
-        out: &mut [f32],
+        rows: Rows<'_>,
         act: Option<Activation>,
+        out: &mut [f32],
     ) {
         // Partial sums per width, measured on this machine's Xeon: enough independent
         // accumulators to hide the multiply–add latency, few enough to stay in registers.
         match self.output {
             // 16, 32 and 64 outputs: one chain per output, the AVX-512 kernel's order.
-            8 => self.rows_fixed::<8, 4>(rows, x, stride_in, row_bias, out, act),
-            16 => self.rows_fixed::<16, 1>(rows, x, stride_in, row_bias, out, act),
-            24 => self.rows_fixed::<24, 2>(rows, x, stride_in, row_bias, out, act),
-            32 => self.rows_fixed::<32, 1>(rows, x, stride_in, row_bias, out, act),
-            48 => self.rows_fixed::<48, 2>(rows, x, stride_in, row_bias, out, act),
-            64 => self.rows_fixed::<64, 1>(rows, x, stride_in, row_bias, out, act),
-            72 => self.rows_fixed::<72, 2>(rows, x, stride_in, row_bias, out, act),
-            128 => self.rows_fixed::<128, 2>(rows, x, stride_in, row_bias, out, act),
-            _ => self.rows_any(rows, x, stride_in, row_bias, out, act),
+            8 => self.rows_fixed::<8, 4>(rows, act, out),
+            16 => self.rows_fixed::<16, 1>(rows, act, out),
+            24 => self.rows_fixed::<24, 2>(rows, act, out),
+            32 => self.rows_fixed::<32, 1>(rows, act, out),
+            48 => self.rows_fixed::<48, 2>(rows, act, out),
+            64 => self.rows_fixed::<64, 1>(rows, act, out),
+            72 => self.rows_fixed::<72, 2>(rows, act, out),
+            128 => self.rows_fixed::<128, 2>(rows, act, out),
+            _ => self.rows_any(rows, act, out),
         }
     }
 
     #[inline(always)]
     fn rows_fixed<const N: usize, const P: usize>(
         &self,
-        rows: usize,
-        x: &[f32],
-        stride_in: usize,
-        row_bias: Option<&[f32]>,
-        out: &mut [f32],
+        rows: Rows<'_>,
         act: Option<Activation>,
+        out: &mut [f32],
     ) {
-        for r in 0..rows {
-            self.row_split::<N, P>(r, x, stride_in, row_bias, out, act);
+        for r in 0..rows.count {
+            self.row_split::<N, P>(rows, r, act, out);
         }
     }
 
@@ -173,17 +178,15 @@ impl Dense {
     #[inline(always)]
     fn row_split<const N: usize, const P: usize>(
         &self,
+        rows: Rows<'_>,
         r: usize,
-        x: &[f32],
-        stride_in: usize,
-        row_bias: Option<&[f32]>,
-        out: &mut [f32],
         act: Option<Activation>,
+        out: &mut [f32],
     ) {
         let (wt, _) = self.wt[..self.input * N].as_chunks::<N>();
-        let xr = &x[r * stride_in..r * stride_in + self.input];
+        let xr = &rows.x[r * rows.stride..r * rows.stride + self.input];
         let mut acc = [[0.0f32; N]; P];
-        match row_bias {
+        match rows.bias {
             Some(b) => acc[0].copy_from_slice(&b[r * N..(r + 1) * N]),
             None => acc[0].copy_from_slice(&self.bias[..N]),
         }
@@ -216,23 +219,15 @@ impl Dense {
         out[r * N..(r + 1) * N].copy_from_slice(&sum);
     }
 
-    fn rows_any(
-        &self,
-        rows: usize,
-        x: &[f32],
-        stride_in: usize,
-        row_bias: Option<&[f32]>,
-        out: &mut [f32],
-        act: Option<Activation>,
-    ) {
+    fn rows_any(&self, rows: Rows<'_>, act: Option<Activation>, out: &mut [f32]) {
         let n = self.output;
-        for r in 0..rows {
+        for r in 0..rows.count {
             let o = &mut out[r * n..(r + 1) * n];
-            match row_bias {
+            match rows.bias {
                 Some(b) => o.copy_from_slice(&b[r * n..(r + 1) * n]),
                 None => o.copy_from_slice(&self.bias),
             }
-            let xr = &x[r * stride_in..r * stride_in + self.input];
+            let xr = &rows.x[r * rows.stride..r * rows.stride + self.input];
             for (a, w) in xr.iter().zip(self.wt.chunks_exact(n)) {
                 for j in 0..n {
                     o[j] = a.mul_add(w[j], o[j]);

@@ -47,18 +47,8 @@ pub struct LstmSpec {
 impl LstmSpec {
     /// Every tensor name and shape of the network, in the order [`LstmNet::new`] draws them.
     pub fn network_shapes(&self) -> Vec<(String, Vec<usize>)> {
-        let h = self.hidden;
-        let mut v = Vec::with_capacity(4 * self.layers + 2);
-        for k in 0..self.layers {
-            let input = if k == 0 { self.input } else { h };
-            v.push((format!("lstm.weight_ih_l{k}"), vec![4 * h, input]));
-            v.push((format!("lstm.weight_hh_l{k}"), vec![4 * h, h]));
-            v.push((format!("lstm.bias_ih_l{k}"), vec![4 * h]));
-            v.push((format!("lstm.bias_hh_l{k}"), vec![4 * h]));
-        }
-        v.push(("head.weight".into(), vec![self.output, h]));
-        v.push(("head.bias".into(), vec![self.output]));
-        v
+        let (i, h, l, o) = (self.input, self.hidden, self.layers, self.output);
+        super::recurrent_shapes("lstm", 4, [i, h, l, o])
     }
 
     /// Refuses sizes that make no network.

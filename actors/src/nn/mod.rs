@@ -87,6 +87,24 @@ pub enum ShapeError {
     },
 }
 
+/// PyTorch's tensor names and shapes for a stack of recurrent layers under `prefix` (`nn.GRU`
+/// has 3 gates, `nn.LSTM` 4) followed by a linear `head`, for `[input, hidden, layers, output]`:
+/// the order the training networks draw them in.
+fn recurrent_shapes(prefix: &str, gates: usize, sizes: [usize; 4]) -> Vec<(String, Vec<usize>)> {
+    let [input, h, layers, output] = sizes;
+    let mut v = Vec::with_capacity(4 * layers + 2);
+    for k in 0..layers {
+        let from = if k == 0 { input } else { h };
+        v.push((format!("{prefix}.weight_ih_l{k}"), vec![gates * h, from]));
+        v.push((format!("{prefix}.weight_hh_l{k}"), vec![gates * h, h]));
+        v.push((format!("{prefix}.bias_ih_l{k}"), vec![gates * h]));
+        v.push((format!("{prefix}.bias_hh_l{k}"), vec![gates * h]));
+    }
+    v.push(("head.weight".into(), vec![output, h]));
+    v.push(("head.bias".into(), vec![output]));
+    v
+}
+
 /// `got` equals `want` within 1e-5, relative to `max(1, |want|)` (the engines' tests).
 #[cfg(test)]
 pub(crate) fn assert_close(got: &[f32], want: &[f32], what: &str) {

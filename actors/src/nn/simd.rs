@@ -19,6 +19,7 @@
 
 use std::arch::x86_64::*;
 
+use super::dense::{Dense, Rows};
 use super::kernels::Activation;
 
 /// Defines `$rows`: `out[r] = act(x[r] · W + bias_r)` for `rows` rows of a layer with
@@ -33,34 +34,28 @@ macro_rules! kernel {
         ///
         #[doc = concat!("The CPU must have ", $feature, ". The slices are checked (the function panics if one is short).")]
         #[target_feature(enable = $feature)]
-        #[allow(clippy::too_many_arguments)]
         pub(super) unsafe fn $rows<const V: usize, const R: usize>(
-            wt: &[f32],
-            input: usize,
-            bias: &[f32],
-            row_bias: Option<&[f32]>,
-            x: &[f32],
-            stride_in: usize,
-            rows: usize,
-            out: &mut [f32],
+            layer: &Dense,
+            rows: Rows<'_>,
             act: Option<Activation>,
+            out: &mut [f32],
         ) {
             let n = $lanes * V;
-            assert!(wt.len() >= input * n && bias.len() >= n);
-            assert!(rows == 0 || x.len() >= (rows - 1) * stride_in + input);
-            assert!(out.len() >= rows * n);
-            if let Some(b) = row_bias {
-                assert!(b.len() >= rows * n);
+            let count = rows.count;
+            assert!(layer.wt.len() >= layer.input * n && layer.bias.len() >= n);
+            assert!(count == 0 || rows.x.len() >= (count - 1) * rows.stride + layer.input);
+            assert!(out.len() >= count * n);
+            if let Some(b) = rows.bias {
+                assert!(b.len() >= count * n);
             }
-            let blocked = rows / R * R;
-            let args = (wt, input, bias, row_bias, x, stride_in);
+            let blocked = count / R * R;
             // SAFETY: the slices were checked for every row, and the CPU has the features.
             unsafe {
                 for r0 in (0..blocked).step_by(R) {
-                    $block::<V, R>(args, r0, out, act);
+                    $block::<V, R>(layer, rows, r0, act, out);
                 }
-                for r in blocked..rows {
-                    $block::<V, 1>(args, r, out, act);
+                for r in blocked..count {
+                    $block::<V, 1>(layer, rows, r, act, out);
                 }
             }
         }
@@ -69,19 +64,15 @@ macro_rules! kernel {
         #[target_feature(enable = $feature)]
         #[inline]
         unsafe fn $block<const V: usize, const R: usize>(
-            (wt, input, bias, row_bias, x, stride_in): (
-                &[f32],
-                usize,
-                &[f32],
-                Option<&[f32]>,
-                &[f32],
-                usize,
-            ),
+            layer: &Dense,
+            rows: Rows<'_>,
             r0: usize,
-            out: &mut [f32],
             act: Option<Activation>,
+            out: &mut [f32],
         ) {
             let n = $lanes * V;
+            let (wt, input, bias) = (&layer.wt, layer.input, &layer.bias);
+            let (x, stride_in, row_bias) = (rows.x, rows.stride, rows.bias);
             // SAFETY: every pointer stays inside the slices `$rows` checked.
             unsafe {
                 let mut acc = [[$zero(); V]; R];

@@ -167,7 +167,9 @@ struct Run {
 impl Run {
     /// Waits for the run to end and returns whether it succeeded, keeping every line.
     fn finish(&mut self) -> bool {
-        let deadline = Instant::now() + Duration::from_secs(90);
+        // A hang guard, not a timing: the H2Arm study over two hosts takes about a minute and a
+        // half on a two-core machine.
+        let deadline = Instant::now() + Duration::from_secs(300);
         let status = loop {
             while let Ok(line) = self.rx.try_recv() {
                 self.seen.push(line);

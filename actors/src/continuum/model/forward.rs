@@ -6,7 +6,7 @@
 //! into the first layer's bias once per solve (the field sees `ũ` at every evaluation). The
 //! network is the shared [`Mlp`] over [`Dense`] layers.
 
-use crate::nn::dense::{Dense, padded};
+use crate::nn::dense::{Dense, Rows, padded};
 use crate::nn::{Mlp, Normalisation, WeightsError};
 
 use super::super::solver::Method;
@@ -174,15 +174,9 @@ impl ForwardModel {
             }
         }
         let b = &mut self.buffers;
-        self.net.forward(
-            n,
-            &self.rows_in,
-            stride,
-            None,
-            &mut b.a,
-            &mut b.b,
-            &mut self.rows_out,
-        );
+        let rows = Rows::new(n, &self.rows_in, stride);
+        self.net
+            .forward(rows, &mut b.a, &mut b.b, &mut self.rows_out);
         let w = padded(3);
         for r in 0..n {
             for i in 0..3 {
@@ -210,7 +204,7 @@ impl ForwardModel {
         let h = 1.0 / steps as f32;
         let net = &self.net;
         let field = |src: &[f32], dst: &mut [f32], fb: &[f32], a: &mut [f32], bb: &mut [f32]| {
-            net.forward(n, src, w, Some(fb), a, bb, dst);
+            net.forward(Rows::new(n, src, w).with_bias(Some(fb)), a, bb, dst);
         };
         // stage = z + Σ c·v, over the used rows. A plain multiply and add, not `mul_add`: this
         // code is not compiled for FMA, where `mul_add` would be a library call per element.

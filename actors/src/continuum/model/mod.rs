@@ -158,26 +158,41 @@ impl ModelSpec {
     }
 
     /// Checks sizes.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), SpecError> {
         if self.hidden.is_empty()
             || self.hidden.len() > 6
             || self.hidden.iter().any(|h| !(1..=256).contains(h))
         {
-            return Err("hidden: 1..=6 layers of 1..=256 units".into());
+            return Err(SpecError::Hidden);
         }
         if self.kind == ModelKind::Anode && self.augment() > 128 {
-            return Err("anode: augment ≤ 128".into());
+            return Err(SpecError::Augment);
         }
         if self.kind == ModelKind::Node && self.augment.is_some_and(|p| p > 0) {
-            return Err(
-                "node: no augmented dimensions (augment 0 or absent; kind: anode has them)".into(),
-            );
+            return Err(SpecError::NodeAugmented);
         }
         if self.kind.is_flow() && !(1..=64).contains(&self.steps) {
-            return Err(format!("{}: steps in 1..=64", self.kind.name()));
+            return Err(SpecError::Steps(self.kind.name()));
         }
         Ok(())
     }
+}
+
+/// Why a model's sizes were refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum SpecError {
+    /// No hidden layer, too many, or a width outside what the engines support.
+    #[error("hidden: 1..=6 layers of 1..=256 units")]
+    Hidden,
+    /// More augmented dimensions than the engines support.
+    #[error("anode: augment ≤ 128")]
+    Augment,
+    /// A NODE given augmented dimensions: that is an ANODE.
+    #[error("node: no augmented dimensions (augment 0 or absent; kind: anode has them)")]
+    NodeAugmented,
+    /// A flow's integration steps per sample outside 1..=64.
+    #[error("{0}: steps in 1..=64")]
+    Steps(&'static str),
 }
 
 impl Architecture for ModelSpec {

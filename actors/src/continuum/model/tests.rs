@@ -195,7 +195,7 @@ fn the_node_is_the_flow_without_augmented_dimensions() {
         augment: Some(8),
         ..node.clone()
     };
-    assert!(bad.check().expect_err("augment").contains("node"));
+    assert_eq!(bad.check(), Err(SpecError::NodeAugmented));
     assert!(
         ModelSpec {
             augment: Some(0),

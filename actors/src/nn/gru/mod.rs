@@ -42,18 +42,8 @@ impl GruSpec {
     /// The network's tensor names and shapes (the normalisation's not included), in the order
     /// [`GruNet::new`] draws them.
     pub fn tensor_shapes(&self) -> Vec<(String, Vec<usize>)> {
-        let h = self.hidden;
-        let mut v = Vec::with_capacity(4 * self.layers + 2);
-        for k in 0..self.layers {
-            let input = if k == 0 { self.input } else { h };
-            v.push((format!("gru.weight_ih_l{k}"), vec![3 * h, input]));
-            v.push((format!("gru.weight_hh_l{k}"), vec![3 * h, h]));
-            v.push((format!("gru.bias_ih_l{k}"), vec![3 * h]));
-            v.push((format!("gru.bias_hh_l{k}"), vec![3 * h]));
-        }
-        v.push(("head.weight".into(), vec![self.output, h]));
-        v.push(("head.bias".into(), vec![self.output]));
-        v
+        let (i, h, l, o) = (self.input, self.hidden, self.layers, self.output);
+        super::recurrent_shapes("gru", 3, [i, h, l, o])
     }
 }
 

@@ -20,7 +20,7 @@ use std::collections::HashMap;
 use candle_core::{Tensor, Var};
 
 use super::ShapeError;
-use super::dense::{Dense, padded};
+use super::dense::{Dense, Rows, padded};
 use super::kernels::Activation;
 use super::train::{Trainable, VarStore};
 use super::weights::{Architecture, Weights, WeightsError, tensor};
@@ -139,43 +139,29 @@ impl Mlp {
         self.layers.iter().map(|l| l.output).max().unwrap_or(0)
     }
 
-    /// Evaluates `rows` rows of `x` (`input` values each, `stride_in` apart) into `out`
-    /// (`padded(output)` values per row), with `a`, `b` scratch of `rows × widest()` each.
-    /// `first_bias`: a per-row bias for the first layer instead of its own.
-    #[allow(clippy::too_many_arguments)]
-    pub fn forward(
-        &self,
-        rows: usize,
-        x: &[f32],
-        stride_in: usize,
-        first_bias: Option<&[f32]>,
-        a: &mut [f32],
-        b: &mut [f32],
-        out: &mut [f32],
-    ) {
+    /// Evaluates `rows` (`input` values each; their bias, where given, replaces the first
+    /// layer's) into `out` (`padded(output)` values per row), with `a`, `b` scratch of
+    /// `rows.count × widest()` each.
+    pub fn forward(&self, rows: Rows<'_>, a: &mut [f32], b: &mut [f32], out: &mut [f32]) {
         let last = self.layers.len() - 1;
         let act = Some(self.spec.activation);
-        let mut width = stride_in;
+        let count = rows.count;
         for (k, layer) in self.layers.iter().enumerate() {
-            let bias = if k == 0 { first_bias } else { None };
             let n = layer.output;
-            if k == last {
-                let src: &[f32] = if k == 0 {
-                    x
-                } else if k % 2 == 1 {
-                    a
-                } else {
-                    b
-                };
-                layer.forward(rows, src, width, bias, &mut out[..rows * n], None);
-            } else if k == 0 {
-                layer.forward(rows, x, width, bias, &mut a[..rows * n], act);
-            } else if k % 2 == 1 {
-                layer.forward(rows, a, width, bias, &mut b[..rows * n], act);
-            } else {
-                layer.forward(rows, b, width, bias, &mut a[..rows * n], act);
+            // Layer k reads what layer k − 1 wrote: `a` after even layers, `b` after odd ones.
+            let stride = k.checked_sub(1).map_or(0, |p| self.layers[p].output);
+            match k {
+                0 if k == last => layer.forward(rows, None, &mut out[..count * n]),
+                0 => layer.forward(rows, act, &mut a[..count * n]),
+                _ if k == last => {
+                    let src: &[f32] = if k % 2 == 1 { a } else { b };
+                    layer.forward(Rows::new(count, src, stride), None, &mut out[..count * n]);
+                }
+                _ if k % 2 == 1 => {
+                    layer.forward(Rows::new(count, a, stride), act, &mut b[..count * n])
+                }
+                _ => layer.forward(Rows::new(count, b, stride), act, &mut a[..count * n]),
             }
-            width = n;
         }
     }
 }
@@ -231,8 +217,12 @@ impl MlpInference {
                 got: out.len(),
             });
         }
-        self.mlp
-            .forward(1, x, n_in, None, &mut self.a, &mut self.b, &mut self.out);
+        self.mlp.forward(
+            Rows::new(1, x, n_in),
+            &mut self.a,
+            &mut self.b,
+            &mut self.out,
+        );
         out.copy_from_slice(&self.out[..n_out]);
         Ok(())
     }

@@ -1,7 +1,7 @@
 //! Tests of [`super`]: each form agrees with candle and with PyTorch, every kernel computes
 //! the same bits, and bad files and calls are refused with the reason.
 use super::*;
-use crate::nn::dense::Dense;
+use crate::nn::dense::{Dense, Rows};
 use crate::nn::reference::{self, CandleMlp};
 use crate::nn::tensors::TensorError;
 use crate::nn::{Trainable, assert_close};
@@ -166,14 +166,8 @@ fn portable_forward(mlp: &Mlp, x: &[f32], a: &mut [f32], b: &mut [f32], out: &mu
         } else {
             &mut *b
         };
-        layer.forward_portable(
-            1,
-            &src,
-            src.len(),
-            None,
-            &mut dst[..n],
-            if k == last { None } else { act },
-        );
+        let act = if k == last { None } else { act };
+        layer.forward_portable(Rows::new(1, &src, src.len()), act, &mut dst[..n]);
         src = dst[..n].to_vec();
     }
 }
@@ -199,7 +193,7 @@ fn batched_inference_matches_candle() {
             vec![0.0; rows * w],
             vec![0.0; rows * 72],
         );
-        mlp.forward(rows, &x, 70, None, &mut a, &mut b, &mut out);
+        mlp.forward(Rows::new(rows, &x, 70), &mut a, &mut b, &mut out);
         for r in 0..rows {
             for j in 0..67 {
                 assert!(
@@ -238,8 +232,9 @@ fn every_kernel_computes_the_same_bits() {
                     Some(Activation::Sigmoid),
                 ] {
                     let (mut fast, mut slow) = (vec![0.0; rows * n], vec![0.0; rows * n]);
-                    layer.forward(rows, &x, 67, bias, &mut fast, act);
-                    layer.forward_portable(rows, &x, 67, bias, &mut slow, act);
+                    let input = Rows::new(rows, &x, 67).with_bias(bias);
+                    layer.forward(input, act, &mut fast);
+                    layer.forward_portable(input, act, &mut slow);
                     let same = |a: &[f32], b: &[f32]| {
                         a.iter().zip(b).all(|(a, b)| a.to_bits() == b.to_bits())
                     };
@@ -253,7 +248,7 @@ fn every_kernel_computes_the_same_bits() {
                     {
                         let mut avx2 = vec![0.0; rows * n];
                         // SAFETY: the CPU has the features.
-                        unsafe { layer.forward_avx2(rows, &x, 67, bias, &mut avx2, act) };
+                        unsafe { layer.forward_avx2(input, act, &mut avx2) };
                         assert!(
                             same(&avx2, &slow),
                             "AVX2: {out_width} outputs, {rows} rows, {act:?}"

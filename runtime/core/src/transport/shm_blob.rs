@@ -69,9 +69,13 @@ pub(super) struct BlobReceiver {
 ///
 /// A sample shares its subscriber's single-threaded `Rc` (see [`Solo`]), and the last clone
 /// may be dropped on any thread, so the sample is released only while holding the
-/// subscriber's lock, the same lock every `receive` takes.
+/// subscriber's lock, the same lock every `receive` takes. Reading it must not take the `Rc`
+/// either: iceoryx2's `Sample::payload` for a slice does (it asks the subscriber for the
+/// payload size), so the payload is located once, under the lock, when the sample is lent.
 pub(super) struct LentSample {
     sample: ManuallyDrop<Sample<Svc, [u8], BlobEnvelope>>,
+    /// The sample's payload in shared memory, valid while `sample` is.
+    payload: *const [u8],
     subscriber: BlobSubscriber,
 }
 
@@ -84,16 +88,19 @@ impl Drop for LentSample {
 }
 
 // SAFETY: the only thread-affine part of a sample is the subscriber's `Rc`, touched only when
-// the sample is released, which `Drop` does under the subscriber's lock. Its payload is
-// shared memory, mapped for as long as the sample (and the subscriber it keeps alive) lives,
-// and never mutated; reading it takes no `Rc`.
+// the sample is lent (under the lock, in `BlobReceiver::bytes`) and released (under the lock,
+// in `Drop`). Its payload is shared memory, mapped for as long as the sample (and the
+// subscriber it keeps alive) lives, and never mutated; reading it goes through `payload`,
+// which takes no `Rc`. (The `lent_blobs_released_on_other_threads_while_receiving` test caught
+// the `Rc` that `Sample::payload` took when reads went through it.)
 unsafe impl Send for LentSample {}
 // SAFETY: see above; shared access only reads the payload.
 unsafe impl Sync for LentSample {}
 
 impl AsRef<[u8]> for LentSample {
     fn as_ref(&self) -> &[u8] {
-        self.sample.payload()
+        // SAFETY: `payload` points into the sample, which lives as long as `self`.
+        unsafe { &*self.payload }
     }
 }
 
@@ -106,8 +113,10 @@ impl BlobReceiver {
         if sample.payload().len() < LEND_MIN_BYTES || self.lent.len() >= MAX_LENT {
             return Bytes::from(sample.payload());
         }
+        let payload: *const [u8] = sample.payload();
         let lent = Arc::new(LentSample {
             sample: ManuallyDrop::new(sample),
+            payload,
             subscriber: Arc::clone(&self.subscriber),
         });
         self.lent.push(Arc::downgrade(&lent));
