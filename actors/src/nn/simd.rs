@@ -22,11 +22,29 @@ use std::arch::x86_64::*;
 use super::dense::{Dense, Rows};
 use super::kernels::Activation;
 
+// The activations as const-generic parameters of the kernels.
+const NONE: u8 = 0;
+const ELU: u8 = 1;
+const RELU: u8 = 2;
+const SIGMOID: u8 = 3;
+const TANH: u8 = 4;
+
+/// The activation a kernel's const parameter names.
+const fn activation(a: u8) -> Option<Activation> {
+    match a {
+        ELU => Some(Activation::Elu),
+        RELU => Some(Activation::Relu),
+        SIGMOID => Some(Activation::Sigmoid),
+        TANH => Some(Activation::Tanh),
+        _ => None,
+    }
+}
+
 /// Defines `$rows`: `out[r] = act(x[r] · W + bias_r)` for `rows` rows of a layer with
 /// `$lanes·V` outputs and `input` inputs (`wt` is `[input][$lanes·V]`; the bias of row r is
 /// `row_bias[r]` if given), in blocks of `R` rows and then one by one.
 macro_rules! kernel {
-    ($rows:ident, $block:ident, $feature:literal, $lanes:literal, $act:ident,
+    ($rows:ident, $blocks:ident, $block:ident, $feature:literal, $lanes:literal, $act:ident,
      $zero:ident, $load:ident, $store:ident, $splat:ident, $fma:ident) => {
         /// See [`kernel!`].
         ///
@@ -48,14 +66,35 @@ macro_rules! kernel {
             if let Some(b) = rows.bias {
                 assert!(b.len() >= count * n);
             }
-            let blocked = count / R * R;
             // SAFETY: the slices were checked for every row, and the CPU has the features.
+            // One instantiation per activation: chosen once per call, not per register.
+            unsafe {
+                match act {
+                    None => $blocks::<V, R, NONE>(layer, rows, out),
+                    Some(Activation::Elu) => $blocks::<V, R, ELU>(layer, rows, out),
+                    Some(Activation::Relu) => $blocks::<V, R, RELU>(layer, rows, out),
+                    Some(Activation::Sigmoid) => $blocks::<V, R, SIGMOID>(layer, rows, out),
+                    Some(Activation::Tanh) => $blocks::<V, R, TANH>(layer, rows, out),
+                }
+            }
+        }
+
+        #[doc = concat!("The rows of `", stringify!($rows), "` with activation `A`, in blocks of `R`. Safety: the caller checked the slices.")]
+        #[target_feature(enable = $feature)]
+        #[inline]
+        unsafe fn $blocks<const V: usize, const R: usize, const A: u8>(
+            layer: &Dense,
+            rows: Rows<'_>,
+            out: &mut [f32],
+        ) {
+            let blocked = rows.count / R * R;
+            // SAFETY: as for the caller.
             unsafe {
                 for r0 in (0..blocked).step_by(R) {
-                    $block::<V, R>(layer, rows, r0, act, out);
+                    $block::<V, R, A>(layer, rows, r0, out);
                 }
-                for r in blocked..count {
-                    $block::<V, 1>(layer, rows, r, act, out);
+                for r in blocked..rows.count {
+                    $block::<V, 1, A>(layer, rows, r, out);
                 }
             }
         }
@@ -63,13 +102,13 @@ macro_rules! kernel {
         #[doc = concat!("Rows `r0..r0 + R` of `", stringify!($rows), "`. Safety: the caller checked the slices.")]
         #[target_feature(enable = $feature)]
         #[inline]
-        unsafe fn $block<const V: usize, const R: usize>(
+        unsafe fn $block<const V: usize, const R: usize, const A: u8>(
             layer: &Dense,
             rows: Rows<'_>,
             r0: usize,
-            act: Option<Activation>,
             out: &mut [f32],
         ) {
+            let act = activation(A);
             let n = $lanes * V;
             let (wt, input, bias) = (&layer.wt, layer.input, &layer.bias);
             let (x, stride_in, row_bias) = (rows.x, rows.stride, rows.bias);
@@ -116,6 +155,7 @@ macro_rules! kernel {
 
 kernel!(
     rows_avx512,
+    blocks_avx512,
     block_avx512,
     "avx512f",
     16,
@@ -128,6 +168,7 @@ kernel!(
 );
 kernel!(
     rows_avx2,
+    blocks_avx2,
     block_avx2,
     "avx2,fma",
     8,
