@@ -97,6 +97,10 @@ pub fn image_jacobian(q: &[f64; 4], r: &V3) -> ImageJacobian {
 
 /// Solves the 3×3 system `a x = b` by Cramer's rule; `None` if singular (the determinant not
 /// finite or below `1e-300` in magnitude).
+///
+/// Cramer's rule over nalgebra's determinant rather than its LU solve: the H₂Arm runs' bits
+/// (and their trace digests) were recorded with Cramer's arithmetic, which LU's pivoting
+/// would change.
 pub fn solve3(a: &Matrix3<f64>, b: &Vector3<f64>) -> Option<Vector3<f64>> {
     let d = a.determinant();
     if d.abs() < 1e-300 || !d.is_finite() {

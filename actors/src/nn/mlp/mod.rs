@@ -146,10 +146,11 @@ impl Mlp {
         let last = self.layers.len() - 1;
         let act = Some(self.spec.activation);
         let count = rows.count;
+        // Layer k > 0 reads what layer k − 1 wrote (`a` after even layers, `b` after odd ones),
+        // rows of that layer's padded outputs.
+        let mut stride = 0;
         for (k, layer) in self.layers.iter().enumerate() {
             let n = layer.output;
-            // Layer k reads what layer k − 1 wrote: `a` after even layers, `b` after odd ones.
-            let stride = k.checked_sub(1).map_or(0, |p| self.layers[p].output);
             match k {
                 0 if k == last => layer.forward(rows, None, &mut out[..count * n]),
                 0 => layer.forward(rows, act, &mut a[..count * n]),
@@ -162,6 +163,7 @@ impl Mlp {
                 }
                 _ => layer.forward(Rows::new(count, b, stride), act, &mut a[..count * n]),
             }
+            stride = n;
         }
     }
 }
