@@ -5,6 +5,7 @@
 //!   own tests and benches use, independent of any paper.
 //! - [`h2arm`]: the H₂Arm reaching study (BSP teacher, GRU behavioural cloning).
 //! - [`continuum`]: the continuum robot (augmented neural ODE from 25 samples, MPPI control).
+//! - [`soft_arm`]: the AM-I-Support soft arm (a calibrated pneumatic plant and its mocap).
 //! - [`fastmath`]: the fast `exp` the networks' activations share.
 //! - [`nn`]: the learning library the systems share: layers (MLP, GRU, LSTM) with
 //!   allocation-free inference and candle training, one weights-file type, the training glue.
@@ -18,6 +19,7 @@ pub mod h2arm;
 pub mod nn;
 #[cfg(test)]
 mod oracle;
+pub mod soft_arm;
 
 use runtime_core::Registry;
 
