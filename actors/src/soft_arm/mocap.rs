@@ -78,3 +78,91 @@ pub fn observe(
     let ee = centroid(&sections[1], p, rng);
     Points { ee, mid }
 }
+
+#[cfg(test)]
+mod tests {
+    use rand::SeedableRng;
+
+    use super::*;
+    use crate::soft_arm::plant::{Plant, PlantParams};
+
+    fn bent_plant() -> Plant {
+        let mut plant = Plant::new(&PlantParams::default(), 0.0).expect("defaults are valid");
+        plant
+            .command(&[300.0, 0.0, 100.0, 0.0, 320.0, 0.0])
+            .expect("in range");
+        plant.advance(3.0);
+        plant
+    }
+
+    #[test]
+    fn without_noise_the_centroid_is_the_section_centre() {
+        let plant = bent_plant();
+        let p = MocapParams {
+            noise_m: 0.0,
+            ..MocapParams::default()
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let seen = observe(&plant.sections(), &p, &mut rng);
+        let truth = plant.points();
+        for a in 0..3 {
+            assert!((seen.ee[a] - truth.ee[a]).abs() < 1e-12);
+            assert!((seen.mid[a] - truth.mid[a]).abs() < 1e-12);
+        }
+        // The arm is bent, so the rings are tilted: the markers are not in a horizontal plane.
+        let tilt = plant.sections()[1].rotation * nalgebra::Vector3::z();
+        assert!(tilt.z.abs() < 0.95, "{tilt:?}");
+    }
+
+    #[test]
+    fn centroid_noise_is_unbiased_with_a_third_of_the_marker_variance() {
+        let plant = bent_plant();
+        let p = MocapParams::default();
+        let sections = plant.sections();
+        let truth = plant.points();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let n = 20_000;
+        let (mut sum, mut sq) = ([0.0; 6], [0.0; 6]);
+        for _ in 0..n {
+            let seen = observe(&sections, &p, &mut rng);
+            for a in 0..3 {
+                let e = [seen.ee[a] - truth.ee[a], seen.mid[a] - truth.mid[a]];
+                for (k, e) in e.into_iter().enumerate() {
+                    sum[3 * k + a] += e;
+                    sq[3 * k + a] += e * e;
+                }
+            }
+        }
+        let expected = p.noise_m / 3f64.sqrt();
+        for k in 0..6 {
+            let mean = sum[k] / n as f64;
+            let sd = (sq[k] / n as f64 - mean * mean).sqrt();
+            assert!(
+                mean.abs() < 4.0 * expected / (n as f64).sqrt(),
+                "{k}: mean {mean}"
+            );
+            assert!(
+                (sd / expected - 1.0).abs() < 0.03,
+                "{k}: sd {sd} vs {expected}"
+            );
+        }
+    }
+
+    #[test]
+    fn bad_parameters_are_named() {
+        let p = MocapParams {
+            ring_radius_m: 0.0,
+            ..MocapParams::default()
+        };
+        assert_eq!(
+            p.validate("mocap.").unwrap_err().field,
+            "mocap.ring_radius_m"
+        );
+        let p = MocapParams {
+            noise_m: -1.0,
+            ..MocapParams::default()
+        };
+        assert_eq!(p.validate("mocap.").unwrap_err().field, "mocap.noise_m");
+        assert!(MocapParams::default().validate("").is_ok());
+    }
+}

@@ -18,7 +18,7 @@
 //!    pneumatic force `k∞ (q* − q₀)` and by gravity. A step creeps: the fast share
 //!    `1/(1 + k₁/k∞)` after the valve, the rest with the Maxwell time.
 //! 5. **Gravity**: the generalised force `−∂V/∂q` of `V = g (m z_prox + m z_dist + m_load z_tip)`
-//!    (module weights at their arcs' centroids, the payload at the tip), by forward differences.
+//!    (module weights at their arcs' centroids, the payload at the tip), by central differences.
 //!    Hanging down, gravity always pulls towards the vertical, so it shrinks the reach and
 //!    stretches the modules; the stiffnesses set by how much.
 //!
@@ -330,7 +330,7 @@ impl Plant {
         free
     }
 
-    /// `−∂V/∂q` of the weights' potential, by forward differences.
+    /// `−∂V/∂q` of the weights' potential, by central differences.
     fn gravity_force(&self) -> [f64; 6] {
         let g = self.p.gravity_m_s2;
         if g == 0.0 {
@@ -356,19 +356,27 @@ impl Plant {
             // The proximal module's own weight is the same on both sides of the difference.
             g * (m * (r_mid * d.centroid).z + load * (r_mid * d.end).z)
         };
-        const H: f64 = 1e-7;
+        // Central differences: a forward difference's bias (½·V''·h) would push the straight,
+        // hanging arm off its own equilibrium.
+        const H: f64 = 1e-5;
         let mut force = [0.0; 6];
-        let base = potential_given_proximal(&self.q[0..3]);
         for j in 0..3 {
-            let mut q = [self.q[0], self.q[1], self.q[2]];
-            q[j] += H;
-            force[j] = -(potential_given_proximal(&q) - base) / H;
-        }
-        let base = potential_given_distal(&self.q[3..6]);
-        for j in 0..3 {
-            let mut q = [self.q[3], self.q[4], self.q[5]];
-            q[j] += H;
-            force[3 + j] = -(potential_given_distal(&q) - base) / H;
+            let (mut up, mut down) = (
+                [self.q[0], self.q[1], self.q[2]],
+                [self.q[0], self.q[1], self.q[2]],
+            );
+            up[j] += H;
+            down[j] -= H;
+            force[j] =
+                -(potential_given_proximal(&up) - potential_given_proximal(&down)) / (2.0 * H);
+            let (mut up, mut down) = (
+                [self.q[3], self.q[4], self.q[5]],
+                [self.q[3], self.q[4], self.q[5]],
+            );
+            up[j] += H;
+            down[j] -= H;
+            force[3 + j] =
+                -(potential_given_distal(&up) - potential_given_distal(&down)) / (2.0 * H);
         }
         force
     }
