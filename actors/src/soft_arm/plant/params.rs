@@ -164,14 +164,14 @@ impl PlantParams {
         let f = |name: &str| format!("{prefix}{name}");
         ParamError::positive(&f("rest_length_m"), self.rest_length_m)?;
         ParamError::positive(&f("chamber_offset_m"), self.chamber_offset_m)?;
-        if !(self.chamber_offset_m < 0.5 * self.rest_length_m) {
+        if self.chamber_offset_m >= 0.5 * self.rest_length_m {
             return Err(ParamError::new(
                 f("chamber_offset_m"),
                 "expected less than half the rest length",
             ));
         }
         ParamError::non_negative(&f("max_strain"), self.max_strain)?;
-        if !(self.max_strain <= 2.0) {
+        if self.max_strain > 2.0 {
             return Err(ParamError::new(
                 f("max_strain"),
                 "expected at most 2 (200 %)",
@@ -179,7 +179,7 @@ impl PlantParams {
         }
         ParamError::positive(&f("strain_exponent"), self.strain_exponent)?;
         ParamError::non_negative(&f("valve_dead_time_s"), self.valve_dead_time_s)?;
-        if !(self.valve_dead_time_s <= 1.0) {
+        if self.valve_dead_time_s > 1.0 {
             return Err(ParamError::new(
                 f("valve_dead_time_s"),
                 "expected at most 1 s",
