@@ -28,8 +28,9 @@
 //! 1 on +x); a chamber's pressure bends its module away from it (chamber 1 moves the tip to −x).
 //! The distal module is bolted to the proximal one without twist.
 //!
-//! One 0.1 s [`Plant::advance`] is 50 sub-steps of a few module evaluations each: tens of
-//! microseconds, so a study's tens of thousands of babbling samples take seconds.
+//! One 0.1 s [`Plant::advance`] is 50 sub-steps of fourteen module evaluations each (twelve
+//! for the gravity's central differences): about 0.1 ms, so a study's tens of thousands of
+//! babbling samples take seconds.
 
 pub mod babble;
 pub mod calibration;
