@@ -8,6 +8,8 @@
 //! - [`fastmath`]: the fast `exp` the networks' activations share.
 //! - [`nn`]: the learning library the systems share: layers (MLP, GRU, LSTM) with
 //!   allocation-free inference and candle training, one weights-file type, the training glue.
+//! - [`rl`]: on-policy reinforcement learning (TRPO of a Gaussian policy over vectorised
+//!   environments), for the soft arm's pressure policy.
 //!
 //! [`registry`] returns every kind, as `runtime kinds` lists them.
 
@@ -18,6 +20,7 @@ pub mod h2arm;
 pub mod nn;
 #[cfg(test)]
 mod oracle;
+pub mod rl;
 
 use runtime_core::Registry;
 
