@@ -5,10 +5,13 @@
 //!   own tests and benches use, independent of any paper.
 //! - [`h2arm`]: the H₂Arm reaching study (BSP teacher, GRU behavioural cloning).
 //! - [`continuum`]: the continuum robot (augmented neural ODE from 25 samples, MPPI control).
-//! - [`soft_arm`]: the AM-I-Support soft arm (a calibrated pneumatic plant and its mocap).
+//! - [`soft_arm`]: the AM-I-Support soft arm (a calibrated pneumatic plant, forward models
+//!   learned from motor babbling, a TRPO policy trained inside the learned model).
 //! - [`fastmath`]: the fast `exp` the networks' activations share.
 //! - [`nn`]: the learning library the systems share: layers (MLP, GRU, LSTM) with
 //!   allocation-free inference and candle training, one weights-file type, the training glue.
+//! - [`rl`]: on-policy reinforcement learning (TRPO of a Gaussian policy over vectorised
+//!   environments), for the soft arm's pressure policy.
 //!
 //! [`registry`] returns every kind, as `runtime kinds` lists them.
 
@@ -19,6 +22,7 @@ pub mod h2arm;
 pub mod nn;
 #[cfg(test)]
 mod oracle;
+pub mod rl;
 pub mod soft_arm;
 
 use runtime_core::Registry;
