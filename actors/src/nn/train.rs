@@ -1,7 +1,8 @@
 //! The candle training glue every trainer shares: trainable tensors by name ([`VarStore`]),
 //! PyTorch's initialisation ([`uniform`]), shuffling ([`shuffle`], [`Batches`]), Adam with its
-//! weight decay stated ([`adam`]), a step with gradient clipping ([`step`]), and the held-out
-//! best iterate with early stopping ([`EarlyStopping`]).
+//! weight decay stated ([`adam`]), a step with gradient clipping ([`step`]), the held-out
+//! best iterate with early stopping ([`EarlyStopping`]), and the learning rate cut when the
+//! held-out loss stalls ([`Plateau`], Keras's `ReduceLROnPlateau`).
 //!
 //! Everything that draws takes the caller's random number generator and draws in a fixed
 //! order, so a seeded run trains the same weights every time (the deterministic mode's trace
@@ -248,6 +249,48 @@ impl<T> EarlyStopping<T> {
     }
 }
 
+/// Keras's `ReduceLROnPlateau`: after `patience` measurements without a new best held-out
+/// loss, the learning rate is multiplied by `factor` (not below `min_lr`) and the count starts
+/// again. Keras counts an improvement only below the best by its `min_delta` (1e-4); here any
+/// strictly lower loss counts, as in [`EarlyStopping`], so the two agree on what a stall is.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plateau {
+    factor: f64,
+    patience: usize,
+    min_lr: f64,
+    best: f64,
+    since_best: usize,
+}
+
+impl Plateau {
+    /// Cuts by `factor` (in (0, 1)) after `patience` stalled measurements, down to `min_lr`.
+    pub fn new(factor: f64, patience: usize, min_lr: f64) -> Self {
+        Self {
+            factor,
+            patience: patience.max(1),
+            min_lr,
+            best: f64::INFINITY,
+            since_best: 0,
+        }
+    }
+
+    /// Records the held-out `loss`; returns the new learning rate when it is time to cut the
+    /// current `lr`.
+    pub fn observe(&mut self, loss: f64, lr: f64) -> Option<f64> {
+        if loss < self.best {
+            self.best = loss;
+            self.since_best = 0;
+            return None;
+        }
+        self.since_best += 1;
+        if self.since_best < self.patience || lr <= self.min_lr {
+            return None;
+        }
+        self.since_best = 0;
+        Some((lr * self.factor).max(self.min_lr))
+    }
+}
+
 /// The loss before and after `steps` Adam steps at `lr` on `loss` (the layers' tests: a
 /// network fits a small task through its candle form).
 #[cfg(test)]
@@ -292,6 +335,28 @@ mod tests {
         for at in 0..100 {
             assert_ne!(never.observe(1.0, at, || Ok::<_, ()>(0)), Ok(Stop));
         }
+    }
+
+    #[test]
+    fn plateau_cuts_the_rate_after_its_patience_and_not_below_the_floor() {
+        let mut p = Plateau::new(0.3, 2, 0.05);
+        let mut lr = 1.0;
+        let mut cuts = Vec::new();
+        for (k, loss) in [5.0, 4.0, 4.5, 4.2, 3.0, 3.1, 3.2, 3.3, 3.4, 3.5, 3.6]
+            .into_iter()
+            .enumerate()
+        {
+            if let Some(next) = p.observe(loss, lr) {
+                lr = next;
+                cuts.push((k, lr));
+            }
+        }
+        // Stalls at 2–3 (cut), 5–6 (cut), 7–8 (cut, to the floor), 9–10 (at the floor: none).
+        assert_eq!(cuts.len(), 3, "{cuts:?}");
+        assert_eq!(cuts[0].0, 3);
+        assert!((cuts[0].1 - 0.3).abs() < 1e-12);
+        assert!((cuts[1].1 - 0.09).abs() < 1e-12);
+        assert_eq!(cuts[2], (8, 0.05));
     }
 
     #[test]

@@ -1,12 +1,35 @@
-//! The AM-I-Support soft arm (Centurelli et al., *Closed-loop Dynamic Control of a Soft
-//! Manipulator using Deep Reinforcement Learning*): the physics the learned forward model and
-//! the TRPO policy are tested against.
+//! Soft arm: the AM-I-Support two-module pneumatic arm, forward models learned from motor
+//! babbling, and a TRPO policy trained only inside the learned model (Centurelli et al.,
+//! *Closed-loop Dynamic Control of a Soft Manipulator using Deep Reinforcement Learning*,
+//! `../shared/papers/am-i-support-trpo.txt`).
 //!
 //! The paper's robot is hardware; here it is a [`plant`] calibrated to the figures the paper
 //! gives (steady-state extremes, the babbled task space, the payload's shrink of it), with the
 //! lag its forward-model study implies, and a [`mocap`] sensor that sees it the way the VICON
-//! did (a centroid of three noisy markers per tracked section). `docs/soft_arm.md` prints each
-//! figure beside the paper's.
+//! did (a centroid of three noisy markers per tracked section).
+//!
+//! Map: [`plant`] and [`mocap`] (the arm and its sensor), [`dataset`] (babbling recordings
+//! and the windows over them), [`model`] (Table I's forward models: weights, inference,
+//! fitting), [`paths`] (the test shapes, the training paths, the task space), [`env`] (the
+//! learned arm as the policy's environment), [`stats`] (the tables' IQRs), [`msgs`].
+//! `docs/soft_arm.md` has the parameters, their sources and the measured figures.
 
+pub mod dataset;
+pub mod env;
 pub mod mocap;
+pub mod model;
+pub mod msgs;
+pub mod paths;
 pub mod plant;
+pub mod stats;
+
+/// The random generator every function here takes.
+pub type Rng = rand_chacha::ChaCha8Rng;
+
+/// A seeded [`Rng`] (for tests and benches).
+pub fn seeded(seed: u64) -> Rng {
+    rand::SeedableRng::seed_from_u64(seed)
+}
+
+#[cfg(test)]
+mod tests;

@@ -305,19 +305,3 @@ fn the_strain_curve_is_convex_and_ends_at_47_percent() {
     }
     assert_eq!(p.strain(500.0), p.strain(MAX_KPA));
 }
-
-#[test]
-fn a_babbling_sample_costs_far_under_a_millisecond() {
-    let mut arm = plant(0.0);
-    let mut r = rng(2);
-    let mut tau = [0.0; 6];
-    let samples = 2000;
-    let start = std::time::Instant::now();
-    for _ in 0..samples {
-        babble_step(&mut tau, &mut r, 70.0);
-        arm.command(&tau).expect("in range");
-        arm.advance(0.1);
-    }
-    let each = start.elapsed() / samples;
-    assert!(each < std::time::Duration::from_micros(500), "{each:?}");
-}

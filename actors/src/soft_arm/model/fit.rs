@@ -1,0 +1,432 @@
+//! Fitting a forward model to babbling recordings with candle, and scoring it as Table I does.
+//!
+//! The paper (§III-B) trained in Keras with early stopping (patience 100) and a step decay of
+//! the learning rate by 70 % after 50 stalled epochs; it gives no optimiser, batch or epoch
+//! budget. Ours, stated in `docs/soft_arm.md`: Adam at Keras's default 10⁻³, mini-batches of
+//! 64, at most `max_epochs` epochs, both patiences counted in epochs on the validation block's
+//! mean squared error (scaled units), "decay by 70 %" read as `lr ← 0.3·lr`. The best
+//! validation iterate is kept.
+//!
+//! Scoring: every window of the test blocks goes through the inference engine
+//! ([`ForwardModel`], the one the environment and the simulated arm use), and the error is the
+//! Euclidean distance between the predicted and the measured next end-effector point in mm;
+//! Table I prints its interquartile range. Beside it: the same for the mid-section (the paper
+//! gives a 99 % confidence interval of its mean, 0.79–0.84 mm) and the persistence baseline
+//! `x̂_{t+1} = x_t`, the error of a model that learned nothing.
+
+use candle_core::{Device, Tensor};
+use candle_nn::Optimizer;
+use runtime_core::ParamError;
+use serde::Deserialize;
+
+use super::super::dataset::{Part, Recording, Split, TAU_DIM, X_DIM};
+use super::super::stats::Spread;
+use super::{
+    FULL_PAYLOAD_G, ForwardModel, ModelKind, ModelSpec, STEP_DIM, Scaling, SpecError, Weights,
+    input_len, write_input,
+};
+use crate::nn::train::{self, EarlyStopping, Plateau};
+use crate::nn::{LstmNet, MlpNet, Trainable, WeightsError};
+
+/// Fitting settings.
+#[derive(Clone, Debug, PartialEq, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct FitConfig {
+    /// Adam's initial step size (ours: Keras's default).
+    #[serde(default = "d::lr")]
+    pub learning_rate: f64,
+    /// Windows per step (ours).
+    #[serde(default = "d::batch")]
+    pub batch_size: usize,
+    /// Most epochs (ours).
+    #[serde(default = "d::max_epochs")]
+    pub max_epochs: usize,
+    /// Epochs without a better validation loss before stopping (the paper: 100).
+    #[serde(default = "d::patience")]
+    pub patience: usize,
+    /// Stalled epochs before the learning rate is cut (the paper: 50).
+    #[serde(default = "d::lr_patience")]
+    pub lr_patience: usize,
+    /// The cut's factor (the paper: "decay of 70 %", read as × 0.3).
+    #[serde(default = "d::lr_factor")]
+    pub lr_factor: f64,
+    /// Training fraction of each recording (the paper: 0.75).
+    #[serde(default = "d::train")]
+    pub train_fraction: f64,
+    /// Validation fraction (the paper: 0.10; the test block is the rest, 0.15).
+    #[serde(default = "d::validation")]
+    pub validation_fraction: f64,
+}
+
+mod d {
+    pub fn lr() -> f64 {
+        1e-3
+    }
+    pub fn batch() -> usize {
+        64
+    }
+    pub fn max_epochs() -> usize {
+        300
+    }
+    pub fn patience() -> usize {
+        100
+    }
+    pub fn lr_patience() -> usize {
+        50
+    }
+    pub fn lr_factor() -> f64 {
+        0.3
+    }
+    pub fn train() -> f64 {
+        0.75
+    }
+    pub fn validation() -> f64 {
+        0.10
+    }
+}
+
+impl Default for FitConfig {
+    fn default() -> Self {
+        Self {
+            learning_rate: d::lr(),
+            batch_size: d::batch(),
+            max_epochs: d::max_epochs(),
+            patience: d::patience(),
+            lr_patience: d::lr_patience(),
+            lr_factor: d::lr_factor(),
+            train_fraction: d::train(),
+            validation_fraction: d::validation(),
+        }
+    }
+}
+
+impl FitConfig {
+    /// The split it asks for.
+    pub fn split(&self) -> Split {
+        Split {
+            train: self.train_fraction,
+            validation: self.validation_fraction,
+        }
+    }
+
+    /// Checks every field; errors name it under `at`.
+    pub fn check(&self, at: &str) -> Result<(), ParamError> {
+        let f = |name: &str| format!("{at}.{name}");
+        ParamError::positive(&f("learning_rate"), self.learning_rate)?;
+        for (name, v) in [
+            ("batch_size", self.batch_size),
+            ("max_epochs", self.max_epochs),
+            ("patience", self.patience),
+            ("lr_patience", self.lr_patience),
+        ] {
+            if v == 0 {
+                return Err(ParamError::new(f(name), "expected at least 1"));
+            }
+        }
+        if !(self.lr_factor > 0.0 && self.lr_factor < 1.0) {
+            return Err(ParamError::new(f("lr_factor"), "expected in (0, 1)"));
+        }
+        let (a, b) = (self.train_fraction, self.validation_fraction);
+        if !(a > 0.0 && b > 0.0 && a + b < 1.0) {
+            return Err(ParamError::new(
+                f("train_fraction"),
+                "train and validation fractions must be positive and leave a test block",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Why a model could not be fitted.
+#[derive(Debug, thiserror::Error)]
+pub enum FitError {
+    /// The model's sizes.
+    #[error(transparent)]
+    Spec(#[from] SpecError),
+    /// Too few windows in a block to fit or score.
+    #[error("{part:?} block: {got} windows, expected at least {needed}")]
+    TooFewWindows {
+        /// Which block.
+        part: Part,
+        /// Windows found.
+        got: usize,
+        /// Windows needed.
+        needed: usize,
+    },
+    /// candle failed.
+    #[error("training: {0}")]
+    Candle(#[from] candle_core::Error),
+    /// The fitted weights did not make a model.
+    #[error(transparent)]
+    Weights(#[from] WeightsError),
+    /// The loss went non-finite.
+    #[error("the training loss diverged at epoch {0}")]
+    Diverged(usize),
+}
+
+/// One epoch, for progress reports.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpochLog {
+    /// Epoch number, from 1.
+    pub epoch: usize,
+    /// Mean training loss over the epoch's batches (scaled units).
+    pub train_mse: f64,
+    /// Validation loss after it.
+    pub validation_mse: f64,
+    /// The learning rate it ran at.
+    pub learning_rate: f64,
+}
+
+/// What a fit achieved.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FitReport {
+    /// The model.
+    pub spec: ModelSpec,
+    /// Windows in the training, validation and test blocks.
+    pub windows: [usize; 3],
+    /// Epochs run.
+    pub epochs: usize,
+    /// Epoch of the kept weights and its validation loss.
+    pub best: (usize, f64),
+    /// Test error of the end-effector, mm: Table I's IQR.
+    pub ee_mm: Spread,
+    /// Test error of the mid-section, mm.
+    pub mid_mm: Spread,
+    /// Mean mid-section error, mm, and the half-width of its 99 % confidence interval.
+    pub mid_mean_mm: (f64, f64),
+    /// The persistence baseline's end-effector error, mm.
+    pub persistence_mm: Spread,
+    /// Wall time of the fit, s.
+    pub seconds: f64,
+    /// Optimiser steps taken.
+    pub steps: usize,
+}
+
+/// Every window of one block, in scaled units, with the raw values the scoring needs.
+struct Block {
+    inputs: Vec<f32>,
+    targets: Vec<f32>,
+    /// Per window: payload (g), raw pressures and positions of its steps, the raw target.
+    raw: Vec<(f64, Vec<[f64; TAU_DIM]>, Vec<[f64; X_DIM]>, [f64; X_DIM])>,
+}
+
+impl Block {
+    fn new(spec: &ModelSpec, recs: &[Recording], part: Part, split: Split, sc: &Scaling) -> Self {
+        let (s, len) = (spec.steps(), input_len(spec));
+        let mut b = Block {
+            inputs: Vec::new(),
+            targets: Vec::new(),
+            raw: Vec::new(),
+        };
+        let (mut tau, mut x, mut input) = (vec![0f32; s * TAU_DIM], vec![0f32; s * X_DIM], vec![0f32; len]);
+        for rec in recs {
+            let w = (rec.payload_g / FULL_PAYLOAD_G) as f32;
+            for t in rec.windows(part, split, spec.history) {
+                let steps = &rec.samples[t - spec.history..=t];
+                for (k, smp) in steps.iter().enumerate() {
+                    let xr = smp.x();
+                    for i in 0..TAU_DIM {
+                        tau[k * TAU_DIM + i] = sc.tau.to_network(i, smp.tau_kpa[i] as f32);
+                    }
+                    for i in 0..X_DIM {
+                        x[k * X_DIM + i] = sc.x.to_network(i, xr[i] as f32);
+                    }
+                }
+                write_input(spec, w, &tau, &x, &mut input);
+                b.inputs.extend_from_slice(&input);
+                let target = rec.samples[t + 1].x();
+                b.targets
+                    .extend((0..X_DIM).map(|i| sc.x.to_network(i, target[i] as f32)));
+                b.raw.push((
+                    rec.payload_g,
+                    steps.iter().map(|v| v.tau_kpa).collect(),
+                    steps.iter().map(|v| v.x()).collect(),
+                    target,
+                ));
+            }
+        }
+        b
+    }
+
+    fn len(&self) -> usize {
+        self.raw.len()
+    }
+
+    fn tensors(&self, spec: &ModelSpec) -> candle_core::Result<(Tensor, Tensor)> {
+        let n = self.len();
+        let x = match spec.kind {
+            ModelKind::Lstm => {
+                Tensor::from_slice(&self.inputs, (n, spec.steps(), STEP_DIM), &Device::Cpu)?
+            }
+            _ => Tensor::from_slice(&self.inputs, (n, spec.input_dim()), &Device::Cpu)?,
+        };
+        let y = Tensor::from_slice(&self.targets, (n, X_DIM), &Device::Cpu)?;
+        Ok((x, y))
+    }
+}
+
+/// The network being fitted.
+enum Net {
+    Ann(MlpNet),
+    Lstm(LstmNet),
+}
+
+impl Net {
+    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        match self {
+            Net::Ann(m) => m.forward(x),
+            Net::Lstm(l) => {
+                let y = l.forward(x)?;
+                let steps = y.dim(1)?;
+                y.narrow(1, steps - 1, 1)?.squeeze(1)
+            }
+        }
+    }
+
+    fn trainable(&self) -> &dyn Trainable {
+        match self {
+            Net::Ann(m) => m,
+            Net::Lstm(l) => l,
+        }
+    }
+}
+
+fn mse(net: &Net, x: &Tensor, y: &Tensor) -> candle_core::Result<Tensor> {
+    (net.forward(x)? - y)?.sqr()?.mean_all()
+}
+
+/// Fits `spec` to the recordings' training blocks, keeps the best validation iterate and
+/// scores it on the test blocks. `progress` sees every epoch.
+pub fn fit(
+    spec: &ModelSpec,
+    recordings: &[Recording],
+    config: &FitConfig,
+    rng: &mut impl rand::Rng,
+    version: u64,
+    mut progress: impl FnMut(&EpochLog),
+) -> Result<(Weights, FitReport), FitError> {
+    spec.check()?;
+    let started = std::time::Instant::now();
+    let split = config.split();
+    let train_x: Vec<[f64; X_DIM]> = recordings
+        .iter()
+        .flat_map(|r| r.samples[r.part(Part::Train, split)].iter())
+        .filter(|s| s.is_finite())
+        .map(|s| s.x())
+        .collect();
+    let scaling = Scaling::fit(&train_x);
+    let blocks: Vec<Block> = [Part::Train, Part::Validation, Part::Test]
+        .into_iter()
+        .map(|p| Block::new(spec, recordings, p, split, &scaling))
+        .collect();
+    let needed = [config.batch_size.min(64), 1, 1];
+    for (b, (part, need)) in blocks
+        .iter()
+        .zip([Part::Train, Part::Validation, Part::Test].into_iter().zip(needed))
+    {
+        if b.len() < need {
+            return Err(FitError::TooFewWindows {
+                part,
+                got: b.len(),
+                needed: need,
+            });
+        }
+    }
+    let net = match spec.kind {
+        ModelKind::Lstm => Net::Lstm(LstmNet::new(&spec.lstm(), rng)?),
+        _ => Net::Ann(MlpNet::new(&spec.mlp(), rng, 1.0)?),
+    };
+    let vars = net.trainable().vars();
+    let mut opt = train::adam(vars.clone(), config.learning_rate, 0.0)?;
+    let (train_x, train_y) = blocks[0].tensors(spec)?;
+    let (val_x, val_y) = blocks[1].tensors(spec)?;
+    let n = blocks[0].len();
+    let mut order: Vec<usize> = (0..n).collect();
+    let mut stop = EarlyStopping::new(Some(config.patience))
+        .starting_from(net.trainable().tensors()?);
+    let mut plateau = Plateau::new(config.lr_factor, config.lr_patience, 1e-6);
+    let (mut epochs, mut steps) = (0, 0);
+    for epoch in 1..=config.max_epochs {
+        epochs = epoch;
+        train::shuffle(&mut order, rng);
+        let (mut sum, mut batches) = (0.0, 0usize);
+        for chunk in order.chunks(config.batch_size) {
+            let ids: Vec<u32> = chunk.iter().map(|&i| i as u32).collect();
+            let ids = Tensor::from_vec(ids, chunk.len(), &Device::Cpu)?;
+            let loss = mse(&net, &train_x.index_select(&ids, 0)?, &train_y.index_select(&ids, 0)?)?;
+            sum += f64::from(loss.to_scalar::<f32>()?);
+            train::step(&mut opt, &vars, &loss, 0.0)?;
+            batches += 1;
+            steps += 1;
+        }
+        let train_mse = sum / batches.max(1) as f64;
+        let validation_mse = f64::from(mse(&net, &val_x, &val_y)?.to_scalar::<f32>()?);
+        if !train_mse.is_finite() || !validation_mse.is_finite() {
+            return Err(FitError::Diverged(epoch));
+        }
+        progress(&EpochLog {
+            epoch,
+            train_mse,
+            validation_mse,
+            learning_rate: opt.learning_rate(),
+        });
+        if let Some(lr) = plateau.observe(validation_mse, opt.learning_rate()) {
+            opt.set_learning_rate(lr);
+        }
+        let p = stop.observe(validation_mse, epoch, || net.trainable().tensors())?;
+        if p == train::Progress::Stop {
+            break;
+        }
+    }
+    let tensors = stop.snapshot.take().unwrap_or_default();
+    let mut weights = Weights {
+        spec: spec.clone(),
+        tensors,
+        version,
+    };
+    weights.set_scaling(&scaling);
+    let mut model = ForwardModel::new(&weights)?;
+    let (ee, mid, persistence) = score(&mut model, &blocks[2])?;
+    let mid_mean = mean_ci99(&mid);
+    let report = FitReport {
+        spec: spec.clone(),
+        windows: [blocks[0].len(), blocks[1].len(), blocks[2].len()],
+        epochs,
+        best: (stop.best.1, stop.best.0),
+        ee_mm: Spread::of(ee),
+        mid_mm: Spread::of(mid),
+        mid_mean_mm: mid_mean,
+        persistence_mm: Spread::of(persistence),
+        seconds: started.elapsed().as_secs_f64(),
+        steps,
+    };
+    Ok((weights, report))
+}
+
+type Errors = (Vec<f64>, Vec<f64>, Vec<f64>);
+
+/// End-effector, mid-section and persistence errors (mm) over a block, through the engine.
+fn score(model: &mut ForwardModel, block: &Block) -> Result<Errors, FitError> {
+    let dist = |a: &[f64], b: &[f64]| {
+        1e3 * a.iter().zip(b).map(|(p, q)| (p - q) * (p - q)).sum::<f64>().sqrt()
+    };
+    let mut out = (Vec::new(), Vec::new(), Vec::new());
+    for (w, taus, xs, target) in &block.raw {
+        let y = model
+            .predict(*w, taus, xs)
+            .map_err(|_| WeightsError::Spec("forward model window of the wrong length"))?;
+        out.0.push(dist(&y[..3], &target[..3]));
+        out.1.push(dist(&y[3..], &target[3..]));
+        let last = xs[xs.len() - 1];
+        out.2.push(dist(&last[..3], &target[..3]));
+    }
+    Ok(out)
+}
+
+/// The mean and the half-width of its 99 % confidence interval (normal approximation).
+fn mean_ci99(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1.0).max(1.0);
+    (mean, 2.576 * (var / n).sqrt())
+}
