@@ -39,15 +39,15 @@ pub fn gae(
             });
         }
     }
-    if envs == 0 || n % envs != 0 {
+    if envs == 0 || !n.is_multiple_of(envs) {
         return Err(RlError::Length {
             what: "transitions (whole steps of every environment)",
             expected: n.div_ceil(envs.max(1)) * envs.max(1),
             got: n,
         });
     }
-    for e in 0..envs {
-        let mut next_value = f64::from(last_values[e]);
+    for (e, last) in last_values.iter().enumerate() {
+        let mut next_value = f64::from(*last);
         let mut next_advantage = 0.0;
         for i in (e..n).step_by(envs).rev() {
             let live = if dones[i] { 0.0 } else { 1.0 };
@@ -84,7 +84,10 @@ mod tests {
         let want_adv = [1.25, 0.1875, 1.0, 0.75, 2.5, 3.0];
         for (k, (a, w)) in adv.iter().zip(want_adv).enumerate() {
             assert!((a - w).abs() < 1e-12, "advantage {k}: {a} vs {w}");
-            assert!((ret[k] - (w + values[k])).abs() < 1e-12, "return {k}");
+            assert!(
+                (ret[k] - (w + f64::from(values[k]))).abs() < 1e-12,
+                "return {k}"
+            );
         }
     }
 

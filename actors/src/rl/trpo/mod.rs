@@ -129,7 +129,7 @@ impl Trpo {
             }
         }
         let (n, batch) = (env.num_envs(), self.config.timesteps_per_batch);
-        if n == 0 || batch % n != 0 {
+        if n == 0 || !batch.is_multiple_of(n) {
             return Err(RlError::Mismatch {
                 what: "copies, which must divide timesteps_per_batch",
                 env: n,
