@@ -38,7 +38,12 @@ impl Sample {
     /// `x = [ee, mid]`.
     pub fn x(&self) -> [f64; X_DIM] {
         [
-            self.ee[0], self.ee[1], self.ee[2], self.mid[0], self.mid[1], self.mid[2],
+            self.ee[0],
+            self.ee[1],
+            self.ee[2],
+            self.mid[0],
+            self.mid[1],
+            self.mid[2],
         ]
     }
 
@@ -112,7 +117,11 @@ impl Recording {
             return Vec::new();
         }
         (r.start + history..r.end - 1)
-            .filter(|&t| self.samples[t - history..=t + 1].iter().all(Sample::is_finite))
+            .filter(|&t| {
+                self.samples[t - history..=t + 1]
+                    .iter()
+                    .all(Sample::is_finite)
+            })
             .collect()
     }
 }
@@ -171,7 +180,10 @@ mod tests {
         assert_eq!(train.last(), Some(&73));
         assert!(train.iter().all(|t| !(49..=53).contains(t)));
         assert_eq!(train.len(), 71 - 5);
-        assert_eq!(rec.windows(Part::Validation, split, 3), (78..84).collect::<Vec<_>>());
+        assert_eq!(
+            rec.windows(Part::Validation, split, 3),
+            (78..84).collect::<Vec<_>>()
+        );
         assert!(rec.windows(Part::Validation, split, 9).is_empty());
     }
 }

@@ -228,7 +228,11 @@ impl LearnedArm {
 
     /// Applies `action` (policy units) in environment `i`: the reward, and the episode's end
     /// if this step finished its path (the caller resets it).
-    pub fn step(&mut self, i: usize, action: &[f32]) -> Result<(f64, Option<EpisodeEnd>), EnvError> {
+    pub fn step(
+        &mut self,
+        i: usize,
+        action: &[f32],
+    ) -> Result<(f64, Option<EpisodeEnd>), EnvError> {
         let e = &mut self.episodes[i];
         let s = e.taus.len();
         e.taus.rotate_left(1);

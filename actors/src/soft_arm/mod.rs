@@ -14,6 +14,9 @@
 //! learned arm as the policy's environment), [`stats`] (the tables' IQRs), [`msgs`].
 //! `docs/soft_arm.md` has the parameters, their sources and the measured figures.
 
+// Index loops read as the small vector algebra they implement.
+#![allow(clippy::needless_range_loop)]
+
 pub mod dataset;
 pub mod env;
 pub mod mocap;

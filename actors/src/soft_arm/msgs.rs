@@ -86,7 +86,12 @@ impl Points {
     /// `x = [ee, mid]`.
     pub fn x(&self) -> [f64; 6] {
         [
-            self.ee[0], self.ee[1], self.ee[2], self.mid[0], self.mid[1], self.mid[2],
+            self.ee[0],
+            self.ee[1],
+            self.ee[2],
+            self.mid[0],
+            self.mid[1],
+            self.mid[2],
         ]
     }
 }

@@ -154,14 +154,18 @@ impl TaskSpace {
             if p.iter().all(|v| v.is_finite()) {
                 let c = space.cell(p);
                 if space.visited.insert(c) {
-                    space.centres.push(c.map(|k| (f64::from(k) + 0.5) * voxel_m));
+                    space
+                        .centres
+                        .push(c.map(|k| (f64::from(k) + 0.5) * voxel_m));
                 }
             }
         }
         for c in &space.visited {
             for d in 0..27 {
                 let off = [d % 3 - 1, d / 3 % 3 - 1, d / 9 - 1];
-                space.cells.insert([c[0] + off[0], c[1] + off[1], c[2] + off[2]]);
+                space
+                    .cells
+                    .insert([c[0] + off[0], c[1] + off[1], c[2] + off[2]]);
             }
         }
         space
@@ -250,7 +254,10 @@ mod tests {
             [hi[0] - lo[0], hi[1] - lo[1]]
         };
         assert!((extent(Shape::Circle)[0] - 0.300).abs() < 1e-4);
-        assert!((extent(Shape::Lemniscate)[0] - 0.300).abs() < 1e-4, "300 mm wide");
+        assert!(
+            (extent(Shape::Lemniscate)[0] - 0.300).abs() < 1e-4,
+            "300 mm wide"
+        );
         assert!((extent(Shape::PayloadCircle)[1] - 0.200).abs() < 1e-4);
         // The circle at 111 mm/s; the lemniscate and the wavy circle within 85–170 mm/s on
         // average.
@@ -296,7 +303,10 @@ mod tests {
             .collect();
         let space = TaskSpace::from_points(&pts, 0.02);
         assert_eq!(space.len(), 10 * 10 * 5);
-        assert!(space.contains(&[0.105, 0.0, -0.45]), "one voxel beyond the visited ones");
+        assert!(
+            space.contains(&[0.105, 0.0, -0.45]),
+            "one voxel beyond the visited ones"
+        );
         assert!(!space.contains(&[0.125, 0.0, -0.45]), "two voxels beyond");
         let rest = [0.0, 0.0, -0.42];
         let mut rng = seeded(1);

@@ -40,7 +40,10 @@ fn babbling_stays_in_range_and_a_fitted_lstm_beats_persistence_on_the_plant() {
                 .iter()
                 .all(|s| s.tau_kpa.iter().all(|p| (0.0..=USED_KPA).contains(p)))
         );
-        assert_eq!(rec.samples[0].tau_kpa, [0.0; 6], "babbling starts from rest");
+        assert_eq!(
+            rec.samples[0].tau_kpa, [0.0; 6],
+            "babbling starts from rest"
+        );
         // Steps of at most ±20 % of the range.
         for w in rec.samples.windows(2) {
             for (a, b) in w[0].tau_kpa.iter().zip(&w[1].tau_kpa) {
@@ -68,8 +71,13 @@ fn babbling_stays_in_range_and_a_fitted_lstm_beats_persistence_on_the_plant() {
     // The learned arm as an environment: TRPO's steps stay inside the trust region.
     let scaling = weights.scaling().expect("scaling");
     let spaces = recs.iter().map(PayloadSpace::of).collect();
-    let mut env = LearnedArm::new(ForwardModel::new(&weights).expect("model"), scaling, spaces, 4)
-        .expect("environment");
+    let mut env = LearnedArm::new(
+        ForwardModel::new(&weights).expect("model"),
+        scaling,
+        spaces,
+        4,
+    )
+    .expect("environment");
     assert_eq!(env.obs_dim(), OBS_DIM);
     let config = TrpoConfig {
         timesteps_per_batch: 256,
@@ -90,5 +98,8 @@ fn babbling_stays_in_range_and_a_fitted_lstm_beats_persistence_on_the_plant() {
     }
     let ends = env.take_finished();
     assert!(!ends.is_empty(), "episodes end at their path's end");
-    assert!(ends.iter().all(|e| e.mean_error_m.is_finite() && e.steps > 5));
+    assert!(
+        ends.iter()
+            .all(|e| e.mean_error_m.is_finite() && e.steps > 5)
+    );
 }

@@ -206,8 +206,15 @@ pub struct FitReport {
 struct Block {
     inputs: Vec<f32>,
     targets: Vec<f32>,
-    /// Per window: payload (g), raw pressures and positions of its steps, the raw target.
-    raw: Vec<(f64, Vec<[f64; TAU_DIM]>, Vec<[f64; X_DIM]>, [f64; X_DIM])>,
+    raw: Vec<RawWindow>,
+}
+
+/// A window in raw units, for scoring through the engine.
+struct RawWindow {
+    payload_g: f64,
+    taus: Vec<[f64; TAU_DIM]>,
+    xs: Vec<[f64; X_DIM]>,
+    target: [f64; X_DIM],
 }
 
 impl Block {
@@ -218,7 +225,11 @@ impl Block {
             targets: Vec::new(),
             raw: Vec::new(),
         };
-        let (mut tau, mut x, mut input) = (vec![0f32; s * TAU_DIM], vec![0f32; s * X_DIM], vec![0f32; len]);
+        let (mut tau, mut x, mut input) = (
+            vec![0f32; s * TAU_DIM],
+            vec![0f32; s * X_DIM],
+            vec![0f32; len],
+        );
         for rec in recs {
             let w = (rec.payload_g / FULL_PAYLOAD_G) as f32;
             for t in rec.windows(part, split, spec.history) {
@@ -237,12 +248,12 @@ impl Block {
                 let target = rec.samples[t + 1].x();
                 b.targets
                     .extend((0..X_DIM).map(|i| sc.x.to_network(i, target[i] as f32)));
-                b.raw.push((
-                    rec.payload_g,
-                    steps.iter().map(|v| v.tau_kpa).collect(),
-                    steps.iter().map(|v| v.x()).collect(),
+                b.raw.push(RawWindow {
+                    payload_g: rec.payload_g,
+                    taus: steps.iter().map(|v| v.tau_kpa).collect(),
+                    xs: steps.iter().map(|v| v.x()).collect(),
                     target,
-                ));
+                });
             }
         }
         b
@@ -320,10 +331,11 @@ pub fn fit(
         .map(|p| Block::new(spec, recordings, p, split, &scaling))
         .collect();
     let needed = [config.batch_size.min(64), 1, 1];
-    for (b, (part, need)) in blocks
-        .iter()
-        .zip([Part::Train, Part::Validation, Part::Test].into_iter().zip(needed))
-    {
+    for (b, (part, need)) in blocks.iter().zip(
+        [Part::Train, Part::Validation, Part::Test]
+            .into_iter()
+            .zip(needed),
+    ) {
         if b.len() < need {
             return Err(FitError::TooFewWindows {
                 part,
@@ -342,8 +354,8 @@ pub fn fit(
     let (val_x, val_y) = blocks[1].tensors(spec)?;
     let n = blocks[0].len();
     let mut order: Vec<usize> = (0..n).collect();
-    let mut stop = EarlyStopping::new(Some(config.patience))
-        .starting_from(net.trainable().tensors()?);
+    let mut stop =
+        EarlyStopping::new(Some(config.patience)).starting_from(net.trainable().tensors()?);
     let mut plateau = Plateau::new(config.lr_factor, config.lr_patience, 1e-6);
     let (mut epochs, mut steps) = (0, 0);
     for epoch in 1..=config.max_epochs {
@@ -353,7 +365,11 @@ pub fn fit(
         for chunk in order.chunks(config.batch_size) {
             let ids: Vec<u32> = chunk.iter().map(|&i| i as u32).collect();
             let ids = Tensor::from_vec(ids, chunk.len(), &Device::Cpu)?;
-            let loss = mse(&net, &train_x.index_select(&ids, 0)?, &train_y.index_select(&ids, 0)?)?;
+            let loss = mse(
+                &net,
+                &train_x.index_select(&ids, 0)?,
+                &train_y.index_select(&ids, 0)?,
+            )?;
             sum += f64::from(loss.to_scalar::<f32>()?);
             train::step(&mut opt, &vars, &loss, 0.0)?;
             batches += 1;
@@ -408,12 +424,23 @@ type Errors = (Vec<f64>, Vec<f64>, Vec<f64>);
 /// End-effector, mid-section and persistence errors (mm) over a block, through the engine.
 fn score(model: &mut ForwardModel, block: &Block) -> Result<Errors, FitError> {
     let dist = |a: &[f64], b: &[f64]| {
-        1e3 * a.iter().zip(b).map(|(p, q)| (p - q) * (p - q)).sum::<f64>().sqrt()
+        1e3 * a
+            .iter()
+            .zip(b)
+            .map(|(p, q)| (p - q) * (p - q))
+            .sum::<f64>()
+            .sqrt()
     };
     let mut out = (Vec::new(), Vec::new(), Vec::new());
-    for (w, taus, xs, target) in &block.raw {
+    for RawWindow {
+        payload_g,
+        taus,
+        xs,
+        target,
+    } in &block.raw
+    {
         let y = model
-            .predict(*w, taus, xs)
+            .predict(*payload_g, taus, xs)
             .map_err(|_| WeightsError::Spec("forward model window of the wrong length"))?;
         out.0.push(dist(&y[..3], &target[..3]));
         out.1.push(dist(&y[3..], &target[3..]));

@@ -21,9 +21,7 @@
 //! ReLU / sigmoid / tanh); ours: one layer of 64 units with the standard sigmoid gates and tanh
 //! cell (Keras's and PyTorch's default), the same width as the ANN.
 
-use crate::nn::{
-    Activation, Affine, Architecture, LstmSpec, MlpSpec, ScaleForm, WeightsError,
-};
+use crate::nn::{Activation, Affine, Architecture, LstmSpec, MlpSpec, ScaleForm, WeightsError};
 
 use super::dataset::{TAU_DIM, X_DIM};
 

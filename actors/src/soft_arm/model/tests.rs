@@ -37,12 +37,16 @@ pub(crate) fn lagged_recording(n: usize, payload_g: f64, seed: u64) -> Recording
 fn inputs_are_laid_out_as_the_equations_say() {
     let tau: Vec<f32> = (0..12).map(|v| v as f32).collect();
     let x: Vec<f32> = (100..112).map(|v| v as f32).collect();
-    let mut out = vec![0.0; 32];
+    let mut out = [0.0; 32];
     let eq2 = ModelSpec::paper(ModelKind::AnnEq2, 1);
     assert_eq!(input_len(&eq2), 1 + 6 + 12);
     write_input(&eq2, 0.5, &tau, &x, &mut out[..19]);
     assert_eq!(out[0], 0.5);
-    assert_eq!(&out[1..7], &tau[6..], "eq. 2 holds only the current pressures");
+    assert_eq!(
+        &out[1..7],
+        &tau[6..],
+        "eq. 2 holds only the current pressures"
+    );
     assert_eq!(&out[7..19], &x[..]);
     let eq3 = ModelSpec::paper(ModelKind::AnnEq3, 1);
     assert_eq!(input_len(&eq3), 1 + 24);
@@ -59,8 +63,14 @@ fn inputs_are_laid_out_as_the_equations_say() {
 
 #[test]
 fn sizes_out_of_range_are_refused() {
-    assert_eq!(ModelSpec::paper(ModelKind::Lstm, 0).check(), Err(SpecError::History));
-    assert_eq!(ModelSpec::paper(ModelKind::Lstm, 9).check(), Err(SpecError::History));
+    assert_eq!(
+        ModelSpec::paper(ModelKind::Lstm, 0).check(),
+        Err(SpecError::History)
+    );
+    assert_eq!(
+        ModelSpec::paper(ModelKind::Lstm, 9).check(),
+        Err(SpecError::History)
+    );
     let mut uneven = ModelSpec::paper(ModelKind::Lstm, 3);
     uneven.hidden = Some(vec![64, 32]);
     assert_eq!(uneven.check(), Err(SpecError::Hidden));
@@ -70,7 +80,10 @@ fn sizes_out_of_range_are_refused() {
         ModelSpec::paper(ModelKind::AnnEq2, 3).architecture(),
         "ann_eq2-T3-64x64-sigmoid"
     );
-    assert_eq!(ModelSpec::paper(ModelKind::Lstm, 3).architecture(), "lstm-T3-1x64");
+    assert_eq!(
+        ModelSpec::paper(ModelKind::Lstm, 3).architecture(),
+        "lstm-T3-1x64"
+    );
 }
 
 fn quick() -> FitConfig {
@@ -86,7 +99,10 @@ fn quick() -> FitConfig {
 
 #[test]
 fn an_lstm_with_history_beats_persistence_and_its_file_round_trips() {
-    let recs = [lagged_recording(900, 0.0, 1), lagged_recording(900, 165.0, 2)];
+    let recs = [
+        lagged_recording(900, 0.0, 1),
+        lagged_recording(900, 165.0, 2),
+    ];
     let mut spec = ModelSpec::paper(ModelKind::Lstm, 3);
     spec.hidden = Some(vec![24]);
     let (weights, report) = fit(&spec, &recs, &quick(), &mut seeded(3), 7, |_| {}).expect("fit");
@@ -96,7 +112,10 @@ fn an_lstm_with_history_beats_persistence_and_its_file_round_trips() {
         report.ee_mm,
         report.persistence_mm
     );
-    assert_eq!(report.windows.iter().sum::<usize>(), 2 * (675 - 4 + 90 - 4 + 135 - 4));
+    assert_eq!(
+        report.windows.iter().sum::<usize>(),
+        2 * (675 - 4 + 90 - 4 + 135 - 4)
+    );
     // The file reads back to the same model; another architecture's reader refuses it.
     let bytes = weights.to_safetensors().expect("save");
     let back = Weights::from_safetensors(&bytes, &spec).expect("load");
@@ -107,7 +126,10 @@ fn an_lstm_with_history_beats_persistence_and_its_file_round_trips() {
     let taus: Vec<[f64; 6]> = s.iter().map(|v| v.tau_kpa).collect();
     let xs: Vec<[f64; 6]> = s.iter().map(|v| v.x()).collect();
     assert_eq!(a.predict(0.0, &taus, &xs), b.predict(0.0, &taus, &xs));
-    assert!(a.predict(0.0, &taus[1..], &xs[1..]).is_err(), "a short window");
+    assert!(
+        a.predict(0.0, &taus[1..], &xs[1..]).is_err(),
+        "a short window"
+    );
     let mut other = spec.clone();
     other.history = 2;
     let err = Weights::from_safetensors(&bytes, &other).expect_err("wrong history");
