@@ -23,6 +23,11 @@ pub const X_DIM: usize = 6;
 /// Pressure inputs: proximal chambers 1–3, then distal 1–3 (kPa).
 pub const TAU_DIM: usize = 6;
 
+/// `x = [ee, mid]`: the layout every window, model and state uses.
+pub fn stack(ee: &[f64; 3], mid: &[f64; 3]) -> [f64; X_DIM] {
+    [ee[0], ee[1], ee[2], mid[0], mid[1], mid[2]]
+}
+
 /// One tick of a recording.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Sample {
@@ -37,14 +42,7 @@ pub struct Sample {
 impl Sample {
     /// `x = [ee, mid]`.
     pub fn x(&self) -> [f64; X_DIM] {
-        [
-            self.ee[0],
-            self.ee[1],
-            self.ee[2],
-            self.mid[0],
-            self.mid[1],
-            self.mid[2],
-        ]
+        stack(&self.ee, &self.mid)
     }
 
     /// Every value finite.

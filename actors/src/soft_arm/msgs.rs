@@ -85,14 +85,7 @@ runtime_core::message! {
 impl Points {
     /// `x = [ee, mid]`.
     pub fn x(&self) -> [f64; 6] {
-        [
-            self.ee[0],
-            self.ee[1],
-            self.ee[2],
-            self.mid[0],
-            self.mid[1],
-            self.mid[2],
-        ]
+        super::dataset::stack(&self.ee, &self.mid)
     }
 }
 
