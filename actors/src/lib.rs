@@ -38,5 +38,6 @@ pub fn registry() -> Registry {
     demo::register(&mut r);
     h2arm::register(&mut r);
     continuum::register(&mut r);
+    soft_arm::register(&mut r);
     r
 }

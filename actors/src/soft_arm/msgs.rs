@@ -120,3 +120,61 @@ runtime_core::message! {
         pub refused: u64,
     }
 }
+
+runtime_core::message! {
+    /// One babbling sample, from the babbler to the trainer: the positions the motion capture
+    /// measured at a tick and the pressures commanded right after them (a
+    /// [`Sample`](super::dataset::Sample)).
+    pub struct BabbleSample = "soft_arm.BabbleSample" {
+        pub header: Header,
+        /// The pressures, kPa.
+        pub tau_kpa: [f64; 6],
+        /// End-effector, m.
+        pub ee: [f64; 3],
+        /// Mid-section, m.
+        pub mid: [f64; 3],
+        /// The payload at the tip, g.
+        pub payload_g: f64,
+        /// Which of the study's data sets.
+        pub dataset: u64,
+    }
+}
+
+impl BabbleSample {
+    /// As a recording's sample.
+    pub fn sample(&self) -> super::dataset::Sample {
+        super::dataset::Sample {
+            tau_kpa: self.tau_kpa,
+            ee: self.ee,
+            mid: self.mid,
+        }
+    }
+}
+
+runtime_core::message! {
+    /// One forward model of Table I, fitted and scored by the trainer (errors in mm, each as
+    /// `[p25, p50, p75]` over the test windows).
+    pub struct FitResult = "soft_arm.FitResult" {
+        pub header: Header,
+        /// A [`ModelKind`](super::model::ModelKind) as its index in `ModelKind::ALL`.
+        pub kind: u32,
+        /// History T.
+        pub history: u32,
+        /// End-effector error.
+        pub ee_mm: [f64; 3],
+        /// Mid-section error.
+        pub mid_mm: [f64; 3],
+        /// The persistence baseline's end-effector error.
+        pub persistence_mm: [f64; 3],
+        /// Mean mid-section error and the half-width of its 99 % confidence interval.
+        pub mid_mean_mm: [f64; 2],
+        /// Epochs run and the epoch kept.
+        pub epochs: [u64; 2],
+        /// Windows in the training, validation and test blocks.
+        pub windows: [u64; 3],
+        /// Trainable parameters.
+        pub parameters: u64,
+        /// Wall time of the fit, s.
+        pub seconds: f64,
+    }
+}

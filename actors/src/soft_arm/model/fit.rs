@@ -263,6 +263,14 @@ impl Block {
         self.raw.len()
     }
 
+    fn empty() -> Self {
+        Block {
+            inputs: Vec::new(),
+            targets: Vec::new(),
+            raw: Vec::new(),
+        }
+    }
+
     fn tensors(&self, spec: &ModelSpec) -> candle_core::Result<(Tensor, Tensor)> {
         let n = self.len();
         let x = match spec.kind {
@@ -306,6 +314,202 @@ fn mse(net: &Net, x: &Tensor, y: &Tensor) -> candle_core::Result<Tensor> {
     (net.forward(x)? - y)?.sqr()?.mean_all()
 }
 
+/// A fit in progress, one epoch at a time: the trainer actor runs an epoch per tick, so a long
+/// fit reports progress and stops on Ctrl-C between epochs. [`fit`] runs one to the end.
+pub struct Fitter {
+    spec: ModelSpec,
+    config: FitConfig,
+    scaling: Scaling,
+    test: Block,
+    net: Net,
+    vars: Vec<candle_core::Var>,
+    opt: candle_nn::AdamW,
+    train: (Tensor, Tensor),
+    validation: (Tensor, Tensor),
+    windows: [usize; 3],
+    order: Vec<usize>,
+    stop: EarlyStopping<std::collections::HashMap<String, Vec<f32>>>,
+    plateau: Plateau,
+    epochs: usize,
+    steps: usize,
+    done: bool,
+    version: u64,
+    started: std::time::Instant,
+}
+
+impl Fitter {
+    /// Prepares a fit of `spec` to the recordings' training blocks (scaling, windows, a fresh
+    /// network); the weights will carry `version`.
+    pub fn new(
+        spec: &ModelSpec,
+        recordings: &[Recording],
+        config: &FitConfig,
+        rng: &mut impl rand::Rng,
+        version: u64,
+    ) -> Result<Self, FitError> {
+        spec.check()?;
+        let started = std::time::Instant::now();
+        let split = config.split();
+        let train_x: Vec<[f64; X_DIM]> = recordings
+            .iter()
+            .flat_map(|r| r.samples[r.part(Part::Train, split)].iter())
+            .filter(|s| s.is_finite())
+            .map(|s| s.x())
+            .collect();
+        let scaling = Scaling::fit(&train_x);
+        let mut blocks: Vec<Block> = [Part::Train, Part::Validation, Part::Test]
+            .into_iter()
+            .map(|p| Block::new(spec, recordings, p, split, &scaling))
+            .collect();
+        let needed = [config.batch_size.min(64), 1, 1];
+        for (b, (part, need)) in blocks.iter().zip(
+            [Part::Train, Part::Validation, Part::Test]
+                .into_iter()
+                .zip(needed),
+        ) {
+            if b.len() < need {
+                return Err(FitError::TooFewWindows {
+                    part,
+                    got: b.len(),
+                    needed: need,
+                });
+            }
+        }
+        let net = match spec.kind {
+            ModelKind::Lstm => Net::Lstm(LstmNet::new(&spec.lstm(), rng)?),
+            _ => Net::Ann(MlpNet::new(&spec.mlp(), rng, 1.0)?),
+        };
+        let vars = net.trainable().vars();
+        let opt = train::adam(vars.clone(), config.learning_rate, 0.0)?;
+        let windows = [blocks[0].len(), blocks[1].len(), blocks[2].len()];
+        let test = blocks.pop().unwrap_or_else(Block::empty);
+        let validation = blocks[1].tensors(spec)?;
+        let train = blocks[0].tensors(spec)?;
+        let stop =
+            EarlyStopping::new(Some(config.patience)).starting_from(net.trainable().tensors()?);
+        Ok(Self {
+            spec: spec.clone(),
+            config: config.clone(),
+            scaling,
+            test,
+            order: (0..windows[0]).collect(),
+            net,
+            vars,
+            opt,
+            train,
+            validation,
+            windows,
+            stop,
+            plateau: Plateau::new(config.lr_factor, config.lr_patience, 1e-6),
+            epochs: 0,
+            steps: 0,
+            done: false,
+            version,
+            started,
+        })
+    }
+
+    /// What is being fitted.
+    pub fn spec(&self) -> &ModelSpec {
+        &self.spec
+    }
+
+    /// Whether early stopping or the epoch budget ended it.
+    pub fn is_done(&self) -> bool {
+        self.done
+    }
+
+    /// Epochs run so far.
+    pub fn epochs(&self) -> usize {
+        self.epochs
+    }
+
+    /// Optimiser steps taken so far.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// One epoch over the shuffled training windows, then the validation loss, the
+    /// learning-rate schedule and early stopping. `None` once the fit is done.
+    pub fn epoch(&mut self, rng: &mut impl rand::Rng) -> Result<Option<EpochLog>, FitError> {
+        if self.done {
+            return Ok(None);
+        }
+        self.epochs += 1;
+        let epoch = self.epochs;
+        train::shuffle(&mut self.order, rng);
+        let (mut sum, mut batches) = (0.0, 0usize);
+        let (train_x, train_y) = &self.train;
+        for chunk in self.order.chunks(self.config.batch_size) {
+            let ids: Vec<u32> = chunk.iter().map(|&i| i as u32).collect();
+            let ids = Tensor::from_vec(ids, chunk.len(), &Device::Cpu)?;
+            let loss = mse(
+                &self.net,
+                &train_x.index_select(&ids, 0)?,
+                &train_y.index_select(&ids, 0)?,
+            )?;
+            sum += f64::from(loss.to_scalar::<f32>()?);
+            train::step(&mut self.opt, &self.vars, &loss, 0.0)?;
+            batches += 1;
+            self.steps += 1;
+        }
+        let train_mse = sum / batches.max(1) as f64;
+        let (val_x, val_y) = &self.validation;
+        let validation_mse = f64::from(mse(&self.net, val_x, val_y)?.to_scalar::<f32>()?);
+        if !train_mse.is_finite() || !validation_mse.is_finite() {
+            self.done = true;
+            return Err(FitError::Diverged(epoch));
+        }
+        let log = EpochLog {
+            epoch,
+            train_mse,
+            validation_mse,
+            learning_rate: self.opt.learning_rate(),
+        };
+        if let Some(lr) = self
+            .plateau
+            .observe(validation_mse, self.opt.learning_rate())
+        {
+            self.opt.set_learning_rate(lr);
+        }
+        let net = &self.net;
+        let p = self
+            .stop
+            .observe(validation_mse, epoch, || net.trainable().tensors())?;
+        if p == train::Progress::Stop || epoch >= self.config.max_epochs {
+            self.done = true;
+        }
+        Ok(Some(log))
+    }
+
+    /// The best validation iterate's weights, scored on the test blocks.
+    pub fn finish(mut self) -> Result<(Weights, FitReport), FitError> {
+        let tensors = self.stop.snapshot.take().unwrap_or_default();
+        let mut weights = Weights {
+            spec: self.spec.clone(),
+            tensors,
+            version: self.version,
+        };
+        weights.set_scaling(&self.scaling);
+        let mut model = ForwardModel::new(&weights)?;
+        let (ee, mid, persistence) = score(&mut model, &self.test)?;
+        let mid_mean = mean_ci99(&mid);
+        let report = FitReport {
+            spec: self.spec.clone(),
+            windows: self.windows,
+            epochs: self.epochs,
+            best: (self.stop.best.1, self.stop.best.0),
+            ee_mm: Spread::of(ee),
+            mid_mm: Spread::of(mid),
+            mid_mean_mm: mid_mean,
+            persistence_mm: Spread::of(persistence),
+            seconds: self.started.elapsed().as_secs_f64(),
+            steps: self.steps,
+        };
+        Ok((weights, report))
+    }
+}
+
 /// Fits `spec` to the recordings' training blocks, keeps the best validation iterate and
 /// scores it on the test blocks. `progress` sees every epoch.
 pub fn fit(
@@ -316,107 +520,11 @@ pub fn fit(
     version: u64,
     mut progress: impl FnMut(&EpochLog),
 ) -> Result<(Weights, FitReport), FitError> {
-    spec.check()?;
-    let started = std::time::Instant::now();
-    let split = config.split();
-    let train_x: Vec<[f64; X_DIM]> = recordings
-        .iter()
-        .flat_map(|r| r.samples[r.part(Part::Train, split)].iter())
-        .filter(|s| s.is_finite())
-        .map(|s| s.x())
-        .collect();
-    let scaling = Scaling::fit(&train_x);
-    let blocks: Vec<Block> = [Part::Train, Part::Validation, Part::Test]
-        .into_iter()
-        .map(|p| Block::new(spec, recordings, p, split, &scaling))
-        .collect();
-    let needed = [config.batch_size.min(64), 1, 1];
-    for (b, (part, need)) in blocks.iter().zip(
-        [Part::Train, Part::Validation, Part::Test]
-            .into_iter()
-            .zip(needed),
-    ) {
-        if b.len() < need {
-            return Err(FitError::TooFewWindows {
-                part,
-                got: b.len(),
-                needed: need,
-            });
-        }
+    let mut fitter = Fitter::new(spec, recordings, config, rng, version)?;
+    while let Some(log) = fitter.epoch(rng)? {
+        progress(&log);
     }
-    let net = match spec.kind {
-        ModelKind::Lstm => Net::Lstm(LstmNet::new(&spec.lstm(), rng)?),
-        _ => Net::Ann(MlpNet::new(&spec.mlp(), rng, 1.0)?),
-    };
-    let vars = net.trainable().vars();
-    let mut opt = train::adam(vars.clone(), config.learning_rate, 0.0)?;
-    let (train_x, train_y) = blocks[0].tensors(spec)?;
-    let (val_x, val_y) = blocks[1].tensors(spec)?;
-    let n = blocks[0].len();
-    let mut order: Vec<usize> = (0..n).collect();
-    let mut stop =
-        EarlyStopping::new(Some(config.patience)).starting_from(net.trainable().tensors()?);
-    let mut plateau = Plateau::new(config.lr_factor, config.lr_patience, 1e-6);
-    let (mut epochs, mut steps) = (0, 0);
-    for epoch in 1..=config.max_epochs {
-        epochs = epoch;
-        train::shuffle(&mut order, rng);
-        let (mut sum, mut batches) = (0.0, 0usize);
-        for chunk in order.chunks(config.batch_size) {
-            let ids: Vec<u32> = chunk.iter().map(|&i| i as u32).collect();
-            let ids = Tensor::from_vec(ids, chunk.len(), &Device::Cpu)?;
-            let loss = mse(
-                &net,
-                &train_x.index_select(&ids, 0)?,
-                &train_y.index_select(&ids, 0)?,
-            )?;
-            sum += f64::from(loss.to_scalar::<f32>()?);
-            train::step(&mut opt, &vars, &loss, 0.0)?;
-            batches += 1;
-            steps += 1;
-        }
-        let train_mse = sum / batches.max(1) as f64;
-        let validation_mse = f64::from(mse(&net, &val_x, &val_y)?.to_scalar::<f32>()?);
-        if !train_mse.is_finite() || !validation_mse.is_finite() {
-            return Err(FitError::Diverged(epoch));
-        }
-        progress(&EpochLog {
-            epoch,
-            train_mse,
-            validation_mse,
-            learning_rate: opt.learning_rate(),
-        });
-        if let Some(lr) = plateau.observe(validation_mse, opt.learning_rate()) {
-            opt.set_learning_rate(lr);
-        }
-        let p = stop.observe(validation_mse, epoch, || net.trainable().tensors())?;
-        if p == train::Progress::Stop {
-            break;
-        }
-    }
-    let tensors = stop.snapshot.take().unwrap_or_default();
-    let mut weights = Weights {
-        spec: spec.clone(),
-        tensors,
-        version,
-    };
-    weights.set_scaling(&scaling);
-    let mut model = ForwardModel::new(&weights)?;
-    let (ee, mid, persistence) = score(&mut model, &blocks[2])?;
-    let mid_mean = mean_ci99(&mid);
-    let report = FitReport {
-        spec: spec.clone(),
-        windows: [blocks[0].len(), blocks[1].len(), blocks[2].len()],
-        epochs,
-        best: (stop.best.1, stop.best.0),
-        ee_mm: Spread::of(ee),
-        mid_mm: Spread::of(mid),
-        mid_mean_mm: mid_mean,
-        persistence_mm: Spread::of(persistence),
-        seconds: started.elapsed().as_secs_f64(),
-        steps,
-    };
-    Ok((weights, report))
+    fitter.finish()
 }
 
 type Errors = (Vec<f64>, Vec<f64>, Vec<f64>);

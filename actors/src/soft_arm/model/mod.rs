@@ -213,6 +213,11 @@ impl Scaling {
                 x.scale[k] = (2.0 / (hi[k] - lo[k]).max(1e-3)) as f32;
             }
         }
+        Self::with_x(x)
+    }
+
+    /// Pressures by the actuation range (the same for every model), positions by `x`.
+    pub fn with_x(x: Affine) -> Self {
         let half = (0.5 * TAU_RANGE_KPA) as f32;
         Self {
             tau: Affine {
