@@ -32,7 +32,7 @@ actors:
         - *environment
         - { kind: ann_eq3, history: 3 }
       environment: *environment
-      fit: { batch_size: 128, max_epochs: 30, patience: 10, lr_patience: 5 }
+      fit: { learning_rate: 0.003, batch_size: 128, max_epochs: 30, patience: 10, lr_patience: 5 }
       envs: 4
       total_timesteps: 40960
       publish_every: 10
@@ -41,7 +41,7 @@ actors:
     on: observation
     params:
       calibration: false
-      babble: { samples: 1500, payloads_g: [0, 115, 165] }
+      babble: { samples: 1200, payloads_g: [0, 115, 165] }
       experiments:
         - { shape: circle, environment: learned, trials: 1 }
         - { shape: circle, environment: plant, trials: 1 }

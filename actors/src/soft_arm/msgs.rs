@@ -153,7 +153,8 @@ impl BabbleSample {
 
 runtime_core::message! {
     /// One forward model of Table I, fitted and scored by the trainer (errors in mm, each as
-    /// `[p25, p50, p75]` over the test windows).
+    /// `[p25, p50, p75]` over the test windows). Its wall time is logged, not sent, so that a
+    /// deterministic run's trace does not depend on the machine.
     pub struct FitResult = "soft_arm.FitResult" {
         pub header: Header,
         /// A [`ModelKind`](super::model::ModelKind) as its index in `ModelKind::ALL`.
@@ -174,7 +175,5 @@ runtime_core::message! {
         pub windows: [u64; 3],
         /// Trainable parameters.
         pub parameters: u64,
-        /// Wall time of the fit, s.
-        pub seconds: f64,
     }
 }

@@ -208,19 +208,19 @@ pub fn table_one(fits: &[FitResult]) -> String {
         );
         let _ = writeln!(s, "{line}");
     }
-    let _ = writeln!(s, "Models (parameters, epochs run / kept, fit time):");
+    let _ = writeln!(s, "Models (parameters, epochs run / kept, test windows):");
     for f in fits {
         let kind = ModelKind::ALL
             .get(f.kind as usize)
             .map_or("?", |k| k.name());
         let _ = writeln!(
             s,
-            "  {kind} T{}: {} parameters, {}/{} epochs, {:.1} s; mid-section mean error {:.2} ± {:.2} mm (99 % CI; paper 0.79–0.84)",
+            "  {kind} T{}: {} parameters, {}/{} epochs, {} windows; mid-section mean error {:.2} ± {:.2} mm (99 % CI; paper 0.79–0.84)",
             f.history,
             f.parameters,
             f.epochs[0],
             f.epochs[1],
-            f.seconds,
+            f.windows[2],
             f.mid_mean_mm[0],
             f.mid_mean_mm[1]
         );
@@ -269,7 +269,7 @@ pub fn tracking_tables(sets: &[SetResult]) -> String {
             );
             let _ = writeln!(s, "{line}");
         }
-        if matches!(table, PaperTable::VI | PaperTable::VII) {
+        if sets.iter().any(|r| r.table == table && !r.seen) {
             let _ = writeln!(s, "(*) weight not seen during the forward model's training");
         }
         let _ = writeln!(s);

@@ -352,7 +352,6 @@ impl Trainer {
             epochs: [report.epochs as u64, report.best.0 as u64],
             windows: report.windows.map(|w| w as u64),
             parameters: parameters(spec) as u64,
-            seconds: report.seconds,
             ..Default::default()
         })?;
         let bytes = self.sealed(weights)?;
