@@ -10,6 +10,12 @@ seed: 1
 clock: sim
 duration_s: 2000000      # an upper bound in simulated seconds; the study stops itself
 
+# Two processes, exchanging messages over iceoryx2 in lockstep on simulated time: the control
+# loop and the trainer (soft_arm_remote.yaml puts the trainer on another host).
+nodes:
+  control: { actors: [plant, mocap, babbler, policy, learned, study] }
+  trainer: { actors: [trainer] }
+
 actors:
   plant:   { kind: soft_arm.plant, rate_hz: 50, offset_ms: 3 }
   mocap:   { kind: soft_arm.mocap, rate_hz: 10, offset_ms: 1 }

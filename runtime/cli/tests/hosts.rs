@@ -348,14 +348,22 @@ fn digest(run: &Run) -> Option<String> {
         .find_map(|l| l.strip_prefix("trace digest: ").map(str::to_owned))
 }
 
-#[test]
-fn h2arm_with_a_remote_trainer_gives_the_one_host_run_bit_for_bit() {
+/// Runs `remote` (a quick study with its trainer on the `gpu` host) across two namespaces,
+/// checks both hosts' logs for `trained` (the GPU host) and `printed` (the robot host), and that
+/// the robot's trace digest equals that of `one_host`, the same study on one host.
+fn remote_trainer_repeats_the_one_host_run(
+    remote: &str,
+    one_host: &str,
+    trained: &str,
+    printed: &[&str],
+) {
     let lab = Lab::new();
-    let name = format!("{}-h2arm", lab.name);
-    let text = std::fs::read_to_string(root().join("topology/h2arm_remote_quick.yaml"))
+    let stem = remote.trim_end_matches(".yaml");
+    let name = format!("{}-{}", lab.name, &stem[..stem.len().min(6)]);
+    let text = std::fs::read_to_string(root().join("topology").join(remote))
         .expect("topology")
         .replace("10.77.0.", &format!("{}.", lab.subnet));
-    let file = lab.dir.join("h2arm_remote_quick.yaml");
+    let file = lab.dir.join(remote);
     std::fs::write(&file, text).expect("write topology");
     let certs = lab.certs(&file, "certs");
     let args = ["--name", name.as_str()];
@@ -364,19 +372,25 @@ fn h2arm_with_a_remote_trainer_gives_the_one_host_run_bit_for_bit() {
     assert!(robot.finish(), "robot host failed:\n{}", robot.log());
     assert!(gpu.finish(), "gpu host failed:\n{}", gpu.log());
     assert!(
-        gpu.saw("trained: loss"),
+        gpu.saw(trained),
         "the trainer trained on the GPU host:\n{}",
         gpu.log()
     );
-    assert!(
-        robot.saw("| CDL |") && robot.saw("| MDL |"),
-        "the study printed its table:\n{}",
-        robot.log()
-    );
+    for needle in printed {
+        assert!(
+            robot.saw(needle),
+            "the study printed its tables ({needle}):\n{}",
+            robot.log()
+        );
+    }
     assert!(!robot.saw("refused by access control"), "{}", robot.log());
-    // The same study on one host, in three processes.
     let out = Command::new(env!("CARGO_BIN_EXE_runtime"))
-        .args(["up", "topology/h2arm_quick.yaml", "--name", name.as_str()])
+        .args([
+            "up",
+            &format!("topology/{one_host}"),
+            "--name",
+            name.as_str(),
+        ])
         .current_dir(root())
         .env("NO_COLOR", "1")
         .output()
@@ -392,6 +406,27 @@ fn h2arm_with_a_remote_trainer_gives_the_one_host_run_bit_for_bit() {
         Some(one_host),
         "two hosts must repeat the one-host run exactly:\n{}",
         robot.log()
+    );
+}
+
+#[test]
+fn h2arm_with_a_remote_trainer_gives_the_one_host_run_bit_for_bit() {
+    // The one-host run is in three processes.
+    remote_trainer_repeats_the_one_host_run(
+        "h2arm_remote_quick.yaml",
+        "h2arm_quick.yaml",
+        "trained: loss",
+        &["| CDL |", "| MDL |"],
+    );
+}
+
+#[test]
+fn soft_arm_with_a_remote_trainer_gives_the_one_host_run_bit_for_bit() {
+    remote_trainer_repeats_the_one_host_run(
+        "soft_arm_remote.yaml",
+        "soft_arm_quick.yaml",
+        "[trpo] update 40/40",
+        &["Table I:", "Table VII:"],
     );
 }
 
