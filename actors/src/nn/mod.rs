@@ -14,7 +14,8 @@
 //!   the tensors ([`Affine`], [`Normalisation`]), and one error, [`WeightsError`].
 //! - **Training** ([`train`]): named trainable tensors, PyTorch's initialisation, shuffled
 //!   batches, Adam with its weight decay stated, gradient clipping, the held-out best iterate
-//!   and early stopping.
+//!   and early stopping; [`backprop`]: the perceptron's and the LSTM's gradients written out,
+//!   with Adam, for small networks where candle's per-operation cost is the whole cost.
 //! - **Kernels** ([`kernels`], [`dense`], `simd`): the activations, the matrix–vector products,
 //!   the batched layer with its AVX-512 / AVX2 intrinsics, and [`kernels::simd_dispatch!`],
 //!   which compiles a forward pass three times and picks one at run time.
@@ -34,6 +35,7 @@
 //! engines are tested against and the baseline the `inference` bench races.
 //! `docs/inference.md` has the export recipe from PyTorch and the measured times.
 
+pub mod backprop;
 pub mod conv;
 pub mod dense;
 pub mod gru;

@@ -357,6 +357,12 @@ fn remote_trainer_repeats_the_one_host_run(
     trained: &str,
     printed: &[&str],
 ) {
+    // Each run is three to four processes of a whole study: two at once on a small CI machine
+    // starve zenoh's keep-alives (the remote node's link drops), so these take turns.
+    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _turn = ONE_AT_A_TIME
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let lab = Lab::new();
     let stem = remote.trim_end_matches(".yaml");
     let name = format!("{}-{}", lab.name, &stem[..stem.len().min(6)]);

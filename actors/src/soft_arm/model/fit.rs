@@ -1,4 +1,4 @@
-//! Fitting a forward model to babbling recordings with candle, and scoring it as Table I does.
+//! Fitting a forward model to babbling recordings, and scoring it as Table I does.
 //!
 //! The paper (§III-B) trained in Keras with early stopping (patience 100) and a step decay of
 //! the learning rate by 70 % after 50 stalled epochs; it gives no optimiser, batch or epoch
@@ -14,17 +14,16 @@
 //! gives a 99 % confidence interval of its mean, 0.79–0.84 mm) and the persistence baseline
 //! `x̂_{t+1} = x_t`, the error of a model that learned nothing.
 
-use candle_core::{Device, Tensor};
-use candle_nn::Optimizer;
 use runtime_core::ParamError;
 use serde::Deserialize;
 
 use super::super::dataset::{Part, Recording, Split, TAU_DIM, X_DIM};
 use super::super::stats::Spread;
 use super::{
-    FULL_PAYLOAD_G, ForwardModel, ModelKind, ModelSpec, STEP_DIM, Scaling, SpecError, Weights,
-    input_len, write_input,
+    FULL_PAYLOAD_G, ForwardModel, ModelKind, ModelSpec, Scaling, SpecError, Weights, input_len,
+    write_input,
 };
+use crate::nn::backprop::{Adam, LstmTrainer, MlpTrainer, Params};
 use crate::nn::train::{self, EarlyStopping, Plateau};
 use crate::nn::{LstmNet, MlpNet, Trainable, WeightsError};
 
@@ -270,49 +269,66 @@ impl Block {
             raw: Vec::new(),
         }
     }
-
-    fn tensors(&self, spec: &ModelSpec) -> candle_core::Result<(Tensor, Tensor)> {
-        let n = self.len();
-        let x = match spec.kind {
-            ModelKind::Lstm => {
-                Tensor::from_slice(&self.inputs, (n, spec.steps(), STEP_DIM), &Device::Cpu)?
-            }
-            _ => Tensor::from_slice(&self.inputs, (n, spec.input_dim()), &Device::Cpu)?,
-        };
-        let y = Tensor::from_slice(&self.targets, (n, X_DIM), &Device::Cpu)?;
-        Ok((x, y))
-    }
 }
 
-/// The network being fitted.
+/// The network being fitted, by the hand-written passes of [`crate::nn::backprop`].
 enum Net {
-    Ann(MlpNet),
-    Lstm(LstmNet),
+    Ann(MlpTrainer),
+    Lstm(LstmTrainer),
 }
 
 impl Net {
-    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        match self {
-            Net::Ann(m) => m.forward(x),
-            Net::Lstm(l) => {
-                let y = l.forward(x)?;
-                let steps = y.dim(1)?;
-                y.narrow(1, steps - 1, 1)?.squeeze(1)
+    /// A fresh network for `spec`, initialised as the candle networks draw it.
+    fn new(spec: &ModelSpec, rng: &mut impl rand::Rng, capacity: usize) -> Result<Self, FitError> {
+        Ok(match spec.kind {
+            ModelKind::Lstm => {
+                let tensors = LstmNet::new(&spec.lstm(), rng)?.tensors()?;
+                Net::Lstm(LstmTrainer::new(
+                    &spec.lstm(),
+                    &tensors,
+                    capacity,
+                    spec.steps(),
+                )?)
             }
-        }
+            _ => {
+                let tensors = MlpNet::new(&spec.mlp(), rng, 1.0)?.tensors()?;
+                Net::Ann(MlpTrainer::new(&spec.mlp(), &tensors, capacity)?)
+            }
+        })
     }
 
-    fn trainable(&self) -> &dyn Trainable {
+    fn loss_and_grad(&mut self, x: &[f32], y: &[f32], n: usize, steps: usize) -> f32 {
         match self {
-            Net::Ann(m) => m,
-            Net::Lstm(l) => l,
+            Net::Ann(m) => m.loss_and_grad(x, y, n),
+            Net::Lstm(l) => l.loss_and_grad(x, y, n, steps),
+        }
+    }
+
+    fn forward(&mut self, x: &[f32], n: usize, steps: usize) -> &[f32] {
+        match self {
+            Net::Ann(m) => m.forward(x, n),
+            Net::Lstm(l) => l.forward(x, n, steps),
+        }
+    }
+
+    fn step(&mut self, opt: &mut Adam) {
+        let (p, g) = match self {
+            Net::Ann(m) => m.params_and_grads(),
+            Net::Lstm(l) => l.params_and_grads(),
+        };
+        opt.step(p, g);
+    }
+
+    fn params(&self) -> &Params {
+        match self {
+            Net::Ann(m) => m.params(),
+            Net::Lstm(l) => l.params(),
         }
     }
 }
 
-fn mse(net: &Net, x: &Tensor, y: &Tensor) -> candle_core::Result<Tensor> {
-    (net.forward(x)? - y)?.sqr()?.mean_all()
-}
+/// Rows of the validation block per forward pass.
+const VALIDATION_CHUNK: usize = 256;
 
 /// A fit in progress, one epoch at a time: the trainer actor runs an epoch per tick, so a long
 /// fit reports progress and stops on Ctrl-C between epochs. [`fit`] runs one to the end.
@@ -322,10 +338,10 @@ pub struct Fitter {
     scaling: Scaling,
     test: Block,
     net: Net,
-    vars: Vec<candle_core::Var>,
-    opt: candle_nn::AdamW,
-    train: (Tensor, Tensor),
-    validation: (Tensor, Tensor),
+    opt: Adam,
+    train: Block,
+    validation: Block,
+    batch: (Vec<f32>, Vec<f32>),
     windows: [usize; 3],
     order: Vec<usize>,
     stop: EarlyStopping<std::collections::HashMap<String, Vec<f32>>>,
@@ -375,18 +391,17 @@ impl Fitter {
                 });
             }
         }
-        let net = match spec.kind {
-            ModelKind::Lstm => Net::Lstm(LstmNet::new(&spec.lstm(), rng)?),
-            _ => Net::Ann(MlpNet::new(&spec.mlp(), rng, 1.0)?),
-        };
-        let vars = net.trainable().vars();
-        let opt = train::adam(vars.clone(), config.learning_rate, 0.0)?;
+        let capacity = config.batch_size.max(VALIDATION_CHUNK);
+        let net = Net::new(spec, rng, capacity)?;
+        let opt = Adam::new(net.params().len(), config.learning_rate);
         let windows = [blocks[0].len(), blocks[1].len(), blocks[2].len()];
         let test = blocks.pop().unwrap_or_else(Block::empty);
-        let validation = blocks[1].tensors(spec)?;
-        let train = blocks[0].tensors(spec)?;
+        let validation = blocks.pop().unwrap_or_else(Block::empty);
+        let train = blocks.pop().unwrap_or_else(Block::empty);
         let stop =
-            EarlyStopping::new(Some(config.patience)).starting_from(net.trainable().tensors()?);
+            EarlyStopping::new(Some(config.patience)).starting_from(net.params().to_tensors());
+        let len = input_len(spec);
+        let batch = (vec![0.0; capacity * len], vec![0.0; capacity * X_DIM]);
         Ok(Self {
             spec: spec.clone(),
             config: config.clone(),
@@ -394,10 +409,10 @@ impl Fitter {
             test,
             order: (0..windows[0]).collect(),
             net,
-            vars,
             opt,
             train,
             validation,
+            batch,
             windows,
             stop,
             plateau: Plateau::new(config.lr_factor, config.lr_patience, 1e-6),
@@ -439,23 +454,26 @@ impl Fitter {
         let epoch = self.epochs;
         train::shuffle(&mut self.order, rng);
         let (mut sum, mut batches) = (0.0, 0usize);
-        let (train_x, train_y) = &self.train;
+        let (len, steps) = (input_len(&self.spec), self.spec.steps());
+        let (xb, yb) = &mut self.batch;
         for chunk in self.order.chunks(self.config.batch_size) {
-            let ids: Vec<u32> = chunk.iter().map(|&i| i as u32).collect();
-            let ids = Tensor::from_vec(ids, chunk.len(), &Device::Cpu)?;
-            let loss = mse(
-                &self.net,
-                &train_x.index_select(&ids, 0)?,
-                &train_y.index_select(&ids, 0)?,
-            )?;
-            sum += f64::from(loss.to_scalar::<f32>()?);
-            train::step(&mut self.opt, &self.vars, &loss, 0.0)?;
+            for (r, &i) in chunk.iter().enumerate() {
+                xb[r * len..(r + 1) * len]
+                    .copy_from_slice(&self.train.inputs[i * len..(i + 1) * len]);
+                yb[r * X_DIM..(r + 1) * X_DIM]
+                    .copy_from_slice(&self.train.targets[i * X_DIM..(i + 1) * X_DIM]);
+            }
+            let n = chunk.len();
+            let loss = self
+                .net
+                .loss_and_grad(&xb[..n * len], &yb[..n * X_DIM], n, steps);
+            sum += f64::from(loss);
+            self.net.step(&mut self.opt);
             batches += 1;
             self.steps += 1;
         }
         let train_mse = sum / batches.max(1) as f64;
-        let (val_x, val_y) = &self.validation;
-        let validation_mse = f64::from(mse(&self.net, val_x, val_y)?.to_scalar::<f32>()?);
+        let validation_mse = self.validation_mse();
         if !train_mse.is_finite() || !validation_mse.is_finite() {
             self.done = true;
             return Err(FitError::Diverged(epoch));
@@ -473,13 +491,33 @@ impl Fitter {
             self.opt.set_learning_rate(lr);
         }
         let net = &self.net;
-        let p = self
-            .stop
-            .observe(validation_mse, epoch, || net.trainable().tensors())?;
+        let p = self.stop.observe(validation_mse, epoch, || {
+            Ok::<_, FitError>(net.params().to_tensors())
+        })?;
         if p == train::Progress::Stop || epoch >= self.config.max_epochs {
             self.done = true;
         }
         Ok(Some(log))
+    }
+
+    /// The mean squared error over the validation block (scaled units).
+    fn validation_mse(&mut self) -> f64 {
+        let (len, steps) = (input_len(&self.spec), self.spec.steps());
+        let v = &self.validation;
+        let mut sum = 0.0f64;
+        for start in (0..v.len()).step_by(VALIDATION_CHUNK) {
+            let n = VALIDATION_CHUNK.min(v.len() - start);
+            let y = self
+                .net
+                .forward(&v.inputs[start * len..(start + n) * len], n, steps);
+            let t = &v.targets[start * X_DIM..(start + n) * X_DIM];
+            sum += y
+                .iter()
+                .zip(t)
+                .map(|(a, b)| f64::from((a - b) * (a - b)))
+                .sum::<f64>();
+        }
+        sum / (v.len() * X_DIM).max(1) as f64
     }
 
     /// The best validation iterate's weights, scored on the test blocks.

@@ -1,0 +1,210 @@
+//! The perceptron's forward and backward passes over a batch (see the module docs).
+
+use std::collections::HashMap;
+use std::ops::Range;
+
+use super::{Params, add_column_sums, gemm, mse_grad};
+use crate::nn::{Activation, Architecture, MlpSpec, WeightsError};
+
+/// `f(z)` of `activation`, exactly (training wants no approximation).
+pub(crate) fn activate(activation: Activation, z: f32) -> f32 {
+    match activation {
+        Activation::Tanh => z.tanh(),
+        Activation::Relu => z.max(0.0),
+        Activation::Elu => {
+            if z > 0.0 {
+                z
+            } else {
+                z.exp_m1()
+            }
+        }
+        Activation::Sigmoid => 1.0 / (1.0 + (-z).exp()),
+    }
+}
+
+/// `f′(z)` from the output `a = f(z)`.
+pub(crate) fn derivative(activation: Activation, a: f32) -> f32 {
+    match activation {
+        Activation::Tanh => 1.0 - a * a,
+        Activation::Relu => f32::from(u8::from(a > 0.0)),
+        Activation::Elu => {
+            if a > 0.0 {
+                1.0
+            } else {
+                a + 1.0
+            }
+        }
+        Activation::Sigmoid => a * (1.0 - a),
+    }
+}
+
+struct Layer {
+    input: usize,
+    output: usize,
+    weight: Range<usize>,
+    bias: Range<usize>,
+}
+
+/// A perceptron being trained: its parameters, and buffers for batches of up to `capacity`.
+pub struct MlpTrainer {
+    spec: MlpSpec,
+    params: Params,
+    layers: Vec<Layer>,
+    /// Each layer's output (after the activation, but for the last), `[batch, output]`.
+    outs: Vec<Vec<f32>>,
+    delta: Vec<f32>,
+    back: Vec<f32>,
+    grads: Vec<f32>,
+    capacity: usize,
+}
+
+impl MlpTrainer {
+    /// The trainer of `spec`'s network (tensors `net.*`, as [`crate::nn::MlpNet`] writes them)
+    /// starting from `tensors`, for batches of up to `capacity` rows.
+    pub fn new(
+        spec: &MlpSpec,
+        tensors: &HashMap<String, Vec<f32>>,
+        capacity: usize,
+    ) -> Result<Self, WeightsError> {
+        spec.check()?;
+        let params = Params::from_tensors(&spec.tensor_shapes(), tensors)?;
+        let mut layers = Vec::new();
+        for (k, (i, o)) in spec.layers().into_iter().enumerate() {
+            let range = |what: &str| {
+                params
+                    .range(&format!("net.{}.{what}", 2 * k))
+                    .ok_or(WeightsError::Spec("perceptron tensor missing"))
+            };
+            layers.push(Layer {
+                input: i,
+                output: o,
+                weight: range("weight")?,
+                bias: range("bias")?,
+            });
+        }
+        let capacity = capacity.max(1);
+        let widest = layers
+            .iter()
+            .map(|l| l.output.max(l.input))
+            .max()
+            .unwrap_or(1);
+        Ok(Self {
+            outs: layers
+                .iter()
+                .map(|l| vec![0.0; capacity * l.output])
+                .collect(),
+            delta: vec![0.0; capacity * widest],
+            back: vec![0.0; capacity * widest],
+            grads: vec![0.0; params.len()],
+            spec: spec.clone(),
+            params,
+            layers,
+            capacity,
+        })
+    }
+
+    /// The parameters (to step, to snapshot).
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    /// The parameters, to step.
+    pub fn params_mut(&mut self) -> &mut Params {
+        &mut self.params
+    }
+
+    /// The gradient of the last [`loss_and_grad`](Self::loss_and_grad), in the parameters'
+    /// layout.
+    pub fn grads(&self) -> &[f32] {
+        &self.grads
+    }
+
+    /// Parameters and gradient together (for the optimiser's step).
+    pub fn params_and_grads(&mut self) -> (&mut [f32], &[f32]) {
+        (&mut self.params.values, &self.grads)
+    }
+
+    /// Largest batch.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// The outputs for `x` (`[n, input]`, `n` ≤ capacity): `[n, output]`.
+    pub fn forward(&mut self, x: &[f32], n: usize) -> &[f32] {
+        assert!(n <= self.capacity && x.len() == n * self.spec.input());
+        let last = self.layers.len() - 1;
+        for k in 0..self.layers.len() {
+            let (before, rest) = self.outs.split_at_mut(k);
+            let out = &mut rest[0][..n * self.layers[k].output];
+            let l = &self.layers[k];
+            let input = if k == 0 {
+                x
+            } else {
+                &before[k - 1][..n * l.input]
+            };
+            let bias = &self.params.values[l.bias.clone()];
+            for row in out.chunks_exact_mut(l.output) {
+                row.copy_from_slice(bias);
+            }
+            let w = &self.params.values[l.weight.clone()];
+            gemm((n, l.input, l.output), input, false, w, true, 1.0, out);
+            if k < last {
+                let act = self.spec.activation;
+                for v in out.iter_mut() {
+                    *v = activate(act, *v);
+                }
+            }
+        }
+        &self.outs[last][..n * self.layers[last].output]
+    }
+
+    /// The mean squared error over every output value of `x` against `target`
+    /// (`[n, output]`), and its gradient into [`grads`](Self::grads).
+    pub fn loss_and_grad(&mut self, x: &[f32], target: &[f32], n: usize) -> f32 {
+        self.forward(x, n);
+        let last = self.layers.len() - 1;
+        let out_w = self.layers[last].output;
+        let loss = mse_grad(
+            &self.outs[last][..n * out_w],
+            target,
+            &mut self.delta[..n * out_w],
+        );
+        self.backward(x, n);
+        loss
+    }
+
+    /// Back-propagates `delta` (the loss's gradient at the output) into `grads`.
+    fn backward(&mut self, x: &[f32], n: usize) {
+        self.grads.iter_mut().for_each(|g| *g = 0.0);
+        for k in (0..self.layers.len()).rev() {
+            let l = &self.layers[k];
+            let delta = &self.delta[..n * l.output];
+            let input = if k == 0 {
+                x
+            } else {
+                &self.outs[k - 1][..n * l.input]
+            };
+            gemm(
+                (l.output, n, l.input),
+                delta,
+                true,
+                input,
+                false,
+                0.0,
+                &mut self.grads[l.weight.clone()],
+            );
+            add_column_sums(delta, l.output, &mut self.grads[l.bias.clone()]);
+            if k == 0 {
+                break;
+            }
+            let w = &self.params.values[l.weight.clone()];
+            let back = &mut self.back[..n * l.input];
+            gemm((n, l.output, l.input), delta, false, w, false, 0.0, back);
+            let act = self.spec.activation;
+            for (b, a) in back.iter_mut().zip(&self.outs[k - 1][..n * l.input]) {
+                *b *= derivative(act, *a);
+            }
+            std::mem::swap(&mut self.delta, &mut self.back);
+        }
+    }
+}
