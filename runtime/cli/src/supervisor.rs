@@ -30,6 +30,8 @@ use runtime_core::topology::{RestartPolicy, Topology};
 pub const READY_TIMEOUT: Duration = Duration::from_secs(120);
 /// How long a node gets to stop after SIGTERM before it is killed.
 pub const STOP_GRACE: Duration = Duration::from_secs(10);
+/// How long a node that exited cleanly is given for its `@stopped` line to arrive.
+const STOPPED_LINE_WAIT: Duration = Duration::from_secs(2);
 /// First delay before a restart.
 pub const FIRST_BACKOFF: Duration = Duration::from_millis(200);
 /// Longest delay before a restart.
@@ -378,8 +380,17 @@ pub fn run(
                 .as_mut()
                 .and_then(|c| c.try_wait().ok().flatten());
             if let Some(status) = status {
-                // Read what it said last before judging how it ended.
-                sup.pump(Duration::from_millis(20));
+                // Read what it said last before judging how it ended. A clean exit says
+                // `@stopped` first, but on a loaded machine its reader thread can lag behind the
+                // exit: wait for that line (briefly), or a clean stop would read as a death.
+                let until = Instant::now() + STOPPED_LINE_WAIT;
+                loop {
+                    sup.pump(Duration::from_millis(20));
+                    let said = sup.procs[i].stopped.is_some();
+                    if said || !status.success() || Instant::now() > until {
+                        break;
+                    }
+                }
                 finish |= sup.ended(i, status);
             }
             if sup.procs[i].restart_at.is_some_and(|t| Instant::now() >= t) {
