@@ -232,7 +232,30 @@ struct Peer {
     probe_diff_m: Option<f64>,
 }
 
-fn python_peer(dir: &Path, threads: usize) -> Result<Peer, String> {
+/// Why the Python peer gave no timings.
+#[derive(Debug, thiserror::Error)]
+enum PeerError {
+    /// The interpreter could not be started.
+    #[error("{python}: {source}")]
+    Spawn {
+        python: String,
+        source: std::io::Error,
+    },
+    /// The script failed; its last line of stderr.
+    #[error("{python}: {last}")]
+    Failed { python: String, last: String },
+    /// No JSON line on stdout.
+    #[error("no JSON line from the script")]
+    NoJson,
+    /// The JSON line did not parse.
+    #[error("the script's JSON: {0}")]
+    Json(#[from] serde_json::Error),
+    /// A field is missing.
+    #[error("no `{0}` in the script's JSON")]
+    Missing(String),
+}
+
+fn python_peer(dir: &Path, threads: usize) -> Result<Peer, PeerError> {
     let python = std::env::var("SOFT_ARM_PYTHON").unwrap_or_else(|_| "python3".into());
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../bench/soft_arm_sb3.py");
     let out = std::process::Command::new(&python)
@@ -246,24 +269,27 @@ fn python_peer(dir: &Path, threads: usize) -> Result<Peer, String> {
         .args(["--env-rounds", &ENV_ROUNDS.to_string()])
         .args(["--env-steps", &ENV_STEPS.to_string()])
         .output()
-        .map_err(|e| format!("{python}: {e}"))?;
+        .map_err(|source| PeerError::Spawn {
+            python: python.clone(),
+            source,
+        })?;
     if !out.status.success() {
         let err = String::from_utf8_lossy(&out.stderr);
-        return Err(format!(
-            "{python}: {}",
-            err.lines().last().unwrap_or("failed")
-        ));
+        return Err(PeerError::Failed {
+            python,
+            last: err.lines().last().unwrap_or("failed").to_owned(),
+        });
     }
     let text = String::from_utf8_lossy(&out.stdout);
     let line = text
         .lines()
         .rev()
         .find(|l| l.starts_with('{'))
-        .ok_or("no JSON line from the script")?;
-    let v: serde_json::Value = serde_json::from_str(line).map_err(|e| e.to_string())?;
+        .ok_or(PeerError::NoJson)?;
+    let v: serde_json::Value = serde_json::from_str(line)?;
     let f = |k: &str| {
         v[k].as_f64()
-            .ok_or(format!("no `{k}` in the script's JSON"))
+            .ok_or_else(|| PeerError::Missing(k.to_owned()))
     };
     Ok(Peer {
         versions: v["versions"].as_str().unwrap_or("?").to_owned(),
