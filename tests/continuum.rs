@@ -324,20 +324,10 @@ mod quick {
     fn the_quick_study_tracks_and_repeats_its_digest() {
         let (report, probe) = first();
         assert_eq!(report.stop, StopReason::Requested, "the study ends itself");
-        let setups = probe.messages::<EpisodeSetup>("study", "setup");
         let done: Vec<(EpisodeSetup, EpisodeEvent)> = probe
-            .messages::<EpisodeEvent>("study", "episode")
+            .episodes(|s: &EpisodeSetup| s.episode)
             .into_iter()
-            .filter(|e| e.phase == EpisodePhase::Succeeded as u32)
-            .map(|e| {
-                (
-                    *setups
-                        .iter()
-                        .find(|s| s.episode == e.episode)
-                        .expect("setup"),
-                    e,
-                )
-            })
+            .filter(|(_, e)| e.phase == EpisodePhase::Succeeded as u32)
             .collect();
         assert_eq!(
             done.len(),

@@ -23,21 +23,7 @@ fn run(file: &str, secs: u64) -> (RunReport, Arc<Probe>) {
 
 /// Finished episodes: (setup of the episode, outcome).
 fn outcomes(probe: &Probe) -> Vec<(EpisodeSetup, EpisodeEvent)> {
-    let setups = probe.messages::<EpisodeSetup>("study", "setup");
-    probe
-        .messages::<EpisodeEvent>("study", "episode")
-        .into_iter()
-        .filter(|e| e.phase != EpisodePhase::Started as u32)
-        .map(|e| {
-            (
-                *setups
-                    .iter()
-                    .find(|s| s.episode == e.episode)
-                    .expect("setup of the episode"),
-                e,
-            )
-        })
-        .collect()
+    probe.episodes(|s: &EpisodeSetup| s.episode)
 }
 
 #[test]

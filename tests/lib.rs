@@ -63,6 +63,27 @@ impl Probe {
             .collect()
     }
 
+    /// The study's finished episodes (`study.episode` events past `Started`), each with the
+    /// `study.setup` of the same episode number (`episode_of` reads it from a setup).
+    pub fn episodes<S: Message>(
+        &self,
+        episode_of: impl Fn(&S) -> u64,
+    ) -> Vec<(S, runtime_core::message::EpisodeEvent)> {
+        use runtime_core::message::{EpisodeEvent, EpisodePhase};
+        let setups = self.messages::<S>("study", "setup");
+        self.messages::<EpisodeEvent>("study", "episode")
+            .into_iter()
+            .filter(|e| e.phase != EpisodePhase::Started as u32)
+            .map(|e| {
+                let setup = setups
+                    .iter()
+                    .find(|s| episode_of(s) == e.episode)
+                    .unwrap_or_else(|| panic!("no setup of episode {}", e.episode));
+                (*setup, e)
+            })
+            .collect()
+    }
+
     /// Every publication, in order.
     pub fn all(&self) -> Vec<Record> {
         self.0

@@ -6,14 +6,16 @@ use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 use actors::nn::{Activation, Weights};
+use actors::soft_arm::figures;
 use actors::soft_arm::model::{ForwardModel, ModelKind, ModelSpec};
 use actors::soft_arm::msgs::{
-    BabbleSample, Environment, EpisodeSetup, FitResult, ModelStatus, Phase, TrainingStatus,
+    BabbleSample, Environment, EpisodeSetup, FitResult, ModelStatus, Phase, Points, TrainingStatus,
 };
 use actors::soft_arm::plant::USED_KPA;
 use actors::soft_arm::policy::{Controller, PolicySpec};
 use runtime_core::exec::{RunOptions, RunReport, StopReason, sim};
 use runtime_core::message::{Command, EpisodeEvent, EpisodePhase};
+use runtime_core::record::Recorded;
 use system_tests::{Probe, load};
 
 const QUICK: &str = "topology/soft_arm_quick.yaml";
@@ -100,20 +102,10 @@ fn the_quick_study_runs_every_phase_and_repeats_its_digest() {
     assert_eq!(versions, [0, 10, 20, 30, 40]);
 
     // The episodes: one per set, each scored over its laps, on the arm it asked for.
-    let setups = probe.messages::<EpisodeSetup>("study", "setup");
     let done: Vec<(EpisodeSetup, EpisodeEvent)> = probe
-        .messages::<EpisodeEvent>("study", "episode")
+        .episodes(|s: &EpisodeSetup| s.episode)
         .into_iter()
-        .filter(|e| e.phase == EpisodePhase::Succeeded as u32)
-        .map(|e| {
-            (
-                *setups
-                    .iter()
-                    .find(|s| s.episode == e.episode)
-                    .expect("setup"),
-                e,
-            )
-        })
+        .filter(|(_, e)| e.phase == EpisodePhase::Succeeded as u32)
         .collect();
     assert_eq!(done.len(), 4);
     for (s, e) in &done {
@@ -140,6 +132,77 @@ fn the_quick_study_runs_every_phase_and_repeats_its_digest() {
     let (again, _) = run();
     assert_eq!(report.digest, again.digest);
     assert_eq!(report.messages, again.messages);
+}
+
+/// The probe's messages on the report's topics, as a recording of them reads back.
+fn recorded(probe: &Probe) -> Vec<Recorded> {
+    fn of<M: runtime_core::Message + serde::Serialize>(
+        probe: &Probe,
+        topic: &str,
+        out: &mut Vec<Recorded>,
+    ) {
+        let (actor, port) = topic.split_once('.').expect("actor.port");
+        for m in probe.messages::<M>(actor, port) {
+            out.push(Recorded {
+                topic: format!("/{actor}/{port}"),
+                type_name: M::TYPE_NAME.to_owned(),
+                log_time: m.header().stamp_ns,
+                json: serde_json::to_value(m).expect("json"),
+            });
+        }
+    }
+    let mut out = Vec::new();
+    assert!(figures::TOPICS.contains(&"study.setup"));
+    of::<EpisodeSetup>(probe, "study.setup", &mut out);
+    of::<Points>(probe, "mocap.observation", &mut out);
+    of::<Points>(probe, "plant.truth", &mut out);
+    of::<Points>(probe, "learned.points", &mut out);
+    of::<TrainingStatus>(probe, "trainer.status", &mut out);
+    of::<FitResult>(probe, "trainer.table", &mut out);
+    out.sort_by_key(|m| m.log_time);
+    out
+}
+
+#[test]
+fn the_report_scores_the_recorded_episodes_as_the_study_did() {
+    let (_, probe) = first();
+    let messages = recorded(probe);
+    let sets = figures::scored_sets(&messages);
+    let events: Vec<EpisodeEvent> = probe
+        .messages::<EpisodeEvent>("study", "episode")
+        .into_iter()
+        .filter(|e| e.phase == EpisodePhase::Succeeded as u32)
+        .collect();
+    assert_eq!(sets.len(), 4);
+    let episodes: Vec<_> = sets.iter().flat_map(|s| &s.episodes).collect();
+    assert_eq!(episodes.len(), events.len());
+    for (e, live) in episodes.iter().zip(&events) {
+        assert_eq!(e.errors.len() as u64, live.steps, "{live:?}");
+        assert!(
+            (e.mean_error_m() - live.value).abs() < 1e-12,
+            "recorded {} m, live {} m",
+            e.mean_error_m(),
+            live.value
+        );
+    }
+    let report = figures::report(&messages).expect("a soft-arm report");
+    assert_eq!(report.table.rows.len(), 4);
+    let names: Vec<&str> = report.figures.iter().map(|f| f.name.as_str()).collect();
+    for name in [
+        "training_curve",
+        "path_circle_learned",
+        "path_payload_circle_plant_165g",
+        "errors_iv",
+        "errors_vii",
+    ] {
+        assert!(names.contains(&name), "{name} in {names:?}");
+    }
+    let curve = &report.figures[0];
+    assert_eq!(curve.series[0].points.len(), 40, "one point per update");
+    assert!(report.notes.iter().any(|n| n.starts_with("Table I")));
+    // An H2Arm recording is not this system's, and this one is not H2Arm's.
+    assert!(actors::h2arm::figures::report(&messages).is_none());
+    assert_eq!(actors::report(&messages), Some(report));
 }
 
 #[test]

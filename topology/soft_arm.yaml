@@ -16,6 +16,13 @@ nodes:
   control: { actors: [plant, mocap, babbler, policy, learned, study] }
   trainer: { actors: [trainer] }
 
+# What the study's report is drawn from (`runtime report`: the training curve, each set's path
+# against its reference, the error distributions, Tables IV–VII); written on every run of this
+# file, and the report is written next to it.
+record:
+  path: target/runs/soft_arm/run.mcap
+  topics: [study.setup, mocap.observation, plant.truth, learned.points, trainer.status, trainer.table]
+
 actors:
   plant:   { kind: soft_arm.plant, rate_hz: 50, offset_ms: 3 }
   mocap:   { kind: soft_arm.mocap, rate_hz: 10, offset_ms: 1 }

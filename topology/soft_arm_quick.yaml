@@ -13,6 +13,11 @@ nodes:
   control: { actors: [plant, mocap, babbler, policy, learned, study] }
   trainer: { actors: [trainer] }
 
+# What the study's report is drawn from: `runtime up ... --record RUN.mcap` records these, then
+# writes the report next to the recording.
+record:
+  topics: [study.setup, mocap.observation, plant.truth, learned.points, trainer.status, trainer.table]
+
 actors:
   plant:   { kind: soft_arm.plant, rate_hz: 50, offset_ms: 3 }
   mocap:   { kind: soft_arm.mocap, rate_hz: 10, offset_ms: 1 }

@@ -52,7 +52,11 @@ fn episodes(messages: &[Recorded]) -> Vec<Episode> {
     let mut list: Vec<Episode> = Vec::new();
     let mut index: BTreeMap<u64, usize> = BTreeMap::new();
     let mut current: Option<usize> = None;
-    for m in messages {
+    // Only this system's messages (another system's study has a `study.setup` too).
+    for m in messages
+        .iter()
+        .filter(|m| m.type_name.starts_with("h2arm.") || m.type_name.starts_with("rt."))
+    {
         let j = &m.json;
         match m.topic.as_str() {
             "/study/setup" => {

@@ -10,15 +10,16 @@
 //! `J v` is the tangent of μ along `v`, pushed forward through the layers by hand:
 //! `dz = dW h + W dh + db`, `dh' = φ'(z) ⊙ dz` (for tanh `φ' = 1 − h'²`), in `f64` from
 //! activations cached when the operator is built. `Jᵀ u` is the gradient of `Σ μ · u` with `u`
-//! held constant: one candle backward pass. SB2 adds `cg_damping · v`, and so does
+//! held constant, pulled back through the same cached layers: `∂W = δᵀ h`, `∂b = Σ δ`,
+//! `δ ← (δ W) ⊙ φ'(z)` (candle's backward pass did this first; its per-operation cost was most
+//! of an update's training step, see docs/soft_arm.md's TRPO benchmark). SB2 adds `cg_damping · v`, and so does
 //! [`FisherOperator::apply`].
 
-use candle_core::{Device, Tensor, Var};
 use nalgebra::{DMatrix, DVector};
 
 use super::RlError;
-use super::gaussian::{GaussianPolicy, flat_grad};
-use crate::nn::{Activation, MlpNet, Trainable};
+use super::gaussian::GaussianPolicy;
+use crate::nn::{Activation, Trainable};
 
 /// One layer's part of the tangent pass.
 struct Layer {
@@ -31,10 +32,7 @@ struct Layer {
 }
 
 /// `v ↦ (F + damping·I) v` at the policy's parameters when built, over a set of states.
-pub struct FisherOperator<'a> {
-    net: &'a MlpNet,
-    mean_vars: Vec<Var>,
-    obs: Tensor,
+pub struct FisherOperator {
     layers: Vec<Layer>,
     /// σ⁻² per action dimension.
     inv_var: Vec<f64>,
@@ -42,10 +40,10 @@ pub struct FisherOperator<'a> {
     damping: f64,
 }
 
-impl<'a> FisherOperator<'a> {
+impl FisherOperator {
     /// The operator of `policy` at its current parameters over the states `obs` (rows of
     /// `obs_dim` values), with `damping` added.
-    pub fn new(policy: &'a GaussianPolicy, obs: &[f32], damping: f64) -> Result<Self, RlError> {
+    pub fn new(policy: &GaussianPolicy, obs: &[f32], damping: f64) -> Result<Self, RlError> {
         let spec = policy.spec();
         let o = spec.input();
         let n = obs.len() / o;
@@ -93,9 +91,6 @@ impl<'a> FisherOperator<'a> {
             .map(|ls| (-2.0 * f64::from(ls)).exp())
             .collect();
         Ok(Self {
-            net: policy.mean_net(),
-            mean_vars: policy.mean_net().vars(),
-            obs: Tensor::from_slice(obs, (n, o), &Device::Cpu)?,
             layers,
             inv_var,
             mean_params: policy.num_mean_params(),
@@ -149,20 +144,39 @@ impl<'a> FisherOperator<'a> {
                 got: 0,
             });
         };
-        // u = diag(σ⁻²) J v / N, row-major for candle; then Jᵀ u by backward of Σ μ·u.
+        // u = diag(σ⁻²) J v / N; then Jᵀ u, the gradient of Σ μ·u, back through the layers.
         let n = dmu.nrows();
-        let a = self.inv_var.len();
-        let mut u = Vec::with_capacity(n * a);
-        for r in 0..n {
-            for (c, iv) in self.inv_var.iter().enumerate() {
-                u.push((dmu[(r, c)] * iv / n as f64) as f32);
+        let mut delta = dmu;
+        for mut row in delta.row_iter_mut() {
+            for (x, iv) in row.iter_mut().zip(&self.inv_var) {
+                *x *= iv / n as f64;
             }
         }
-        let u = Tensor::from_vec(u, (n, a), &Device::Cpu)?;
-        let dot = (self.net.forward(&self.obs)? * u)?.sum_all()?;
-        let jtu = flat_grad(&self.mean_vars, &dot)?;
+        let mut jtu = vec![0.0; self.mean_params];
+        let mut end = self.mean_params;
+        for (k, layer) in self.layers.iter().enumerate().rev() {
+            let (out, i) = layer.weight.shape();
+            let bias = end - out;
+            let weight = bias - out * i;
+            // ∂/∂W = δᵀ · input (row-major [out, in]), ∂/∂b = Σ rows of δ.
+            let dw = delta.transpose() * &layer.input;
+            for r in 0..out {
+                for c in 0..i {
+                    jtu[weight + r * i + c] = dw[(r, c)];
+                }
+                jtu[bias + r] = delta.column(r).sum();
+            }
+            end = weight;
+            if k > 0 {
+                let below = &self.layers[k - 1];
+                delta = &delta * &layer.weight;
+                if let Some(s) = &below.slope {
+                    delta.component_mul_assign(s);
+                }
+            }
+        }
         let mut fv = DVector::zeros(expected);
-        fv.rows_mut(0, self.mean_params).copy_from(&jtu);
+        fv.rows_mut(0, self.mean_params).copy_from_slice(&jtu);
         for k in self.mean_params..expected {
             fv[k] = 2.0 * v[k];
         }
@@ -208,6 +222,7 @@ mod tests {
     use super::*;
     use crate::nn::MlpSpec;
     use crate::rl::standard_normal;
+    use candle_core::{Device, Tensor};
     use rand::SeedableRng;
 
     /// A small policy with O(1) weights and unequal σ, its states, and a random direction.

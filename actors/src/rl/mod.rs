@@ -43,15 +43,16 @@
 //! [`FisherOperator`] uses the closed form of a Gaussian with state-independent σ instead:
 //! `F = (1/N) Σᵢ Jᵢᵀ diag(σ⁻²) Jᵢ` on the mean network's parameters (`Jᵢ = ∂μ(sᵢ)/∂θ`),
 //! `2·I` on log σ, no cross terms. `J v` runs forward-mode tangents through the perceptron in
-//! `f64`; `Jᵀ u` is one candle backward pass of `Σ μ·u` with `u` held constant. Its test
+//! `f64`; `Jᵀ u` is the backward pass of `Σ μ·u` with `u` held constant, by hand too. Its test
 //! checks it against finite differences of candle's KL gradient.
 //!
 //! # Determinism and speed
 //! Every draw takes the caller's generator in a fixed order, so a seed gives the same bits.
 //! Rollouts run the policy's mean in the batched `f32` engine ([`crate::nn::Mlp`]) with
 //! buffers allocated once ([`PolicySampler`], [`RolloutCollector`]); candle sees whole
-//! batches only (old log-probabilities once per batch, the FVP's backward, the line search,
-//! the value minibatches).
+//! batches only (the surrogate's gradient once per update, old log-probabilities, the line
+//! search). The Fisher products and the value network's minibatches, which are many small
+//! operations, run without it (nalgebra in `f64`; [`crate::nn::backprop`]).
 
 mod cg;
 mod env;

@@ -6,7 +6,6 @@ use std::ops::ControlFlow;
 use rand::SeedableRng;
 
 use super::*;
-use crate::nn::Trainable;
 
 /// Eight copies of the point task with 50-step episodes.
 fn point() -> PointTarget {
@@ -86,10 +85,7 @@ fn the_same_seed_gives_the_same_bits_and_another_seed_does_not() {
     let (c, stats_c) = run(config(), 8, 3);
     assert_eq!(bits(&stats_a), bits(&stats_b));
     assert_eq!(a.policy().flat().expect("a"), b.policy().flat().expect("b"));
-    assert_eq!(
-        a.value_net().tensors().expect("a"),
-        b.value_net().tensors().expect("b")
-    );
+    assert_eq!(a.value_params(), b.value_params());
     assert_ne!(bits(&stats_a), bits(&stats_c));
     assert_ne!(a.policy().flat().expect("a"), c.policy().flat().expect("c"));
     assert!(stats_a.iter().all(|s| s.accepted), "{stats_a:?}");

@@ -13,7 +13,8 @@
 //! fitting), [`paths`] (the test shapes, the training paths, the task space), [`env`] (the
 //! learned arm as the policy's environment), [`stats`] (the tables' IQRs), [`msgs`]; the
 //! actors [`rig`] (plant, motion capture, babbler), [`learned`] (the learned arm), [`policy`]
-//! (realtime), [`trainer`] (async, placeable on another host) and [`study`] (+ [`report`]).
+//! (realtime), [`trainer`] (async, placeable on another host) and [`study`] (+ [`report`]);
+//! [`figures`] draws the report of a recorded study.
 //! `docs/soft_arm.md` has the parameters, their sources and the measured figures.
 
 // Index loops read as the small vector algebra they implement.
@@ -21,6 +22,7 @@
 
 pub mod dataset;
 pub mod env;
+pub mod figures;
 pub mod learned;
 pub mod mocap;
 pub mod model;

@@ -81,7 +81,23 @@ impl PaperTable {
         }
     }
 
-    fn title(self) -> &'static str {
+    /// Its numeral (`"IV"`).
+    pub fn numeral(self) -> &'static str {
+        match self {
+            PaperTable::IV => "IV",
+            PaperTable::V => "V",
+            PaperTable::VI => "VI",
+            PaperTable::VII => "VII",
+        }
+    }
+
+    /// Whether its rows are payloads (Tables VI and VII) rather than shapes.
+    pub fn with_payloads(self) -> bool {
+        matches!(self, PaperTable::VI | PaperTable::VII)
+    }
+
+    /// Its title as printed.
+    pub fn title(self) -> &'static str {
         match self {
             PaperTable::IV => "Table IV: errors [mm] in simulation (the learned LSTM)",
             PaperTable::V => "Table V: errors [mm] on the robot (the physics plant)",
@@ -91,7 +107,7 @@ impl PaperTable {
     }
 
     /// The paper's `[p25, p75]` per axis for a row.
-    fn paper(self, label: &str, payload_g: f64) -> Option<[[f64; 2]; 3]> {
+    pub fn paper(self, label: &str, payload_g: f64) -> Option<[[f64; 2]; 3]> {
         let by_payload = |rows: &[(f64, [[f64; 2]; 3])]| {
             rows.iter()
                 .find(|(g, _)| (g - payload_g).abs() < 0.5)
@@ -250,7 +266,7 @@ pub fn tracking_tables(sets: &[SetResult]) -> String {
         for r in rows {
             let sp = r.spreads();
             let paper = table.paper(&r.label, r.payload_g);
-            let label = if matches!(table, PaperTable::VI | PaperTable::VII) {
+            let label = if table.with_payloads() {
                 format!("{:.0} g{}", r.payload_g, if r.seen { "" } else { "*" })
             } else {
                 r.label.clone()

@@ -158,6 +158,19 @@ struct Learning {
     last: Option<UpdateStats>,
 }
 
+/// Why TRPO could not start.
+#[derive(Debug, thiserror::Error)]
+enum CannotLearn {
+    #[error("the environment model was not fitted")]
+    NotFitted,
+    #[error("the environment model: {0}")]
+    Model(#[from] crate::nn::WeightsError),
+    #[error("the learned arm: {0}")]
+    Arm(#[from] super::env::EnvError),
+    #[error(transparent)]
+    Rl(#[from] crate::rl::RlError),
+}
+
 enum Stage {
     Record,
     Fit {
@@ -370,29 +383,26 @@ impl Trainer {
         ctx: &mut Context,
         weights: Option<Weights>,
     ) -> Result<(), ActorError> {
-        let built = weights
-            .ok_or_else(|| "the environment model was not fitted".to_owned())
-            .and_then(|w| {
-                let scaling = w.scaling().map_err(|e| e.to_string())?;
-                let model = ForwardModel::new(&w).map_err(|e| e.to_string())?;
-                let spaces: Vec<PayloadSpace> =
-                    self.recordings.values().map(PayloadSpace::of).collect();
-                let arm = LearnedArm::new(model, scaling.clone(), spaces, self.p.envs)
-                    .map_err(|e| e.to_string())?;
-                let trpo = Trpo::new(self.p.trpo.clone(), OBS_DIM, ACT_DIM, ctx.rng())
-                    .map_err(|e| e.to_string())?;
-                let steps = trpo.steps_per_env(&arm).map_err(|e| e.to_string())?;
-                let collector = RolloutCollector::new(&arm, steps);
-                Ok(Learning {
-                    trpo,
-                    arm,
-                    collector,
-                    scaling,
-                    rolling: VecDeque::new(),
-                    published: 0,
-                    last: None,
-                })
-            });
+        let built = (|| -> Result<Learning, CannotLearn> {
+            let w = weights.ok_or(CannotLearn::NotFitted)?;
+            let scaling = w.scaling()?;
+            let model = ForwardModel::new(&w)?;
+            let spaces: Vec<PayloadSpace> =
+                self.recordings.values().map(PayloadSpace::of).collect();
+            let arm = LearnedArm::new(model, scaling.clone(), spaces, self.p.envs)?;
+            let trpo = Trpo::new(self.p.trpo.clone(), OBS_DIM, ACT_DIM, ctx.rng())?;
+            let steps = trpo.steps_per_env(&arm)?;
+            let collector = RolloutCollector::new(&arm, steps);
+            Ok(Learning {
+                trpo,
+                arm,
+                collector,
+                scaling,
+                rolling: VecDeque::new(),
+                published: 0,
+                last: None,
+            })
+        })();
         match built {
             Ok(l) => {
                 tracing::info!(

@@ -16,7 +16,8 @@ use super::fvp::FisherOperator;
 use super::gae::gae;
 use super::gaussian::{GaussianPolicy, log_prob};
 use super::init::orthogonal_mlp;
-use crate::nn::train::{adam, shuffle, step};
+use crate::nn::backprop::{Adam, MlpTrainer, Params};
+use crate::nn::train::shuffle;
 use crate::nn::{MlpNet, MlpSpec, Trainable};
 
 /// CG stops once `rᵀr` falls below this (SB2's `residual_tol`).
@@ -60,8 +61,13 @@ pub struct UpdateStats {
 pub struct Trpo {
     config: TrpoConfig,
     policy: GaussianPolicy,
-    value: MlpNet,
-    value_opt: candle_nn::AdamW,
+    /// The value network, trained without candle (`nn::backprop`): its minibatches are small
+    /// enough that candle's per-operation cost was most of their time.
+    value: MlpTrainer,
+    value_opt: Adam,
+    /// A value minibatch's observations and targets.
+    batch_obs: Vec<f32>,
+    batch_targets: Vec<f32>,
     timesteps: usize,
     updates: usize,
 }
@@ -82,8 +88,12 @@ impl Trpo {
         value_spec.check()?;
         let value = MlpNet::new(&value_spec, rng, 1.0)?;
         orthogonal_mlp(&value, std::f64::consts::SQRT_2, 1.0, rng)?;
-        let value_opt = adam(value.vars(), config.vf_stepsize, 0.0)?;
+        let capacity = config.timesteps_per_batch.max(config.vf_batch_size);
+        let value = MlpTrainer::new(&value_spec, &value.tensors()?, capacity)?;
+        let value_opt = Adam::new(value.params().len(), config.vf_stepsize);
         Ok(Self {
+            batch_obs: vec![0.0; config.vf_batch_size * obs_dim],
+            batch_targets: vec![0.0; config.vf_batch_size],
             config,
             policy,
             value,
@@ -103,9 +113,10 @@ impl Trpo {
         &self.policy
     }
 
-    /// The value network (observation → value).
-    pub fn value_net(&self) -> &MlpNet {
-        &self.value
+    /// The value network's parameters (observation → value; tensors `net.*` as
+    /// [`MlpNet`] names them).
+    pub fn value_params(&self) -> &Params {
+        self.value.params()
     }
 
     /// Transitions learned from so far.
@@ -176,15 +187,10 @@ impl Trpo {
         let dev = Device::Cpu;
         let obs = Tensor::from_slice(&rollout.obs, (n, o), &dev)?;
         let act = Tensor::from_slice(&rollout.actions, (n, a), &dev)?;
-        let last_obs = Tensor::from_slice(&rollout.last_obs, (rollout.num_envs, o), &dev)?;
 
         // Advantages and value targets from the values before this update.
-        let values = self.value.forward(&obs)?.flatten_all()?.to_vec1::<f32>()?;
-        let last_values = self
-            .value
-            .forward(&last_obs)?
-            .flatten_all()?
-            .to_vec1::<f32>()?;
+        let values = self.values(&rollout.obs);
+        let last_values = self.values(&rollout.last_obs);
         let (mut adv, mut ret) = (vec![0.0; n], vec![0.0; n]);
         let c = &self.config;
         gae(
@@ -282,38 +288,51 @@ impl Trpo {
             }
         }
         stats.entropy = scalar(self.policy.entropy()?)?;
-        stats.value_loss = self.fit_value(&obs, &ret, rng)?;
+        stats.value_loss = self.fit_value(&rollout.obs, &ret, rng)?;
         self.timesteps += n;
         self.updates += 1;
         Ok(stats)
+    }
+
+    /// The value of each observation in `obs` (whole rows), in pieces of the trainer's
+    /// capacity.
+    fn values(&mut self, obs: &[f32]) -> Vec<f32> {
+        let o = self.policy.obs_dim();
+        let rows = self.value.capacity();
+        let mut values = Vec::with_capacity(obs.len() / o);
+        for chunk in obs.chunks(rows * o) {
+            values.extend_from_slice(self.value.forward(chunk, chunk.len() / o));
+        }
+        values
     }
 
     /// `vf_iters` epochs of Adam on the squared error to `targets`, over shuffled minibatches
     /// of `vf_batch_size` (the partial one dropped); returns the mean minibatch loss.
     fn fit_value<R: rand::Rng>(
         &mut self,
-        obs: &Tensor,
+        obs: &[f32],
         targets: &[f64],
         rng: &mut R,
     ) -> Result<f64, RlError> {
         let n = targets.len();
-        let dev = Device::Cpu;
-        let targets = Tensor::from_vec(targets.iter().map(|x| *x as f32).collect(), (n, 1), &dev)?;
-        let vars = self.value.vars();
+        let o = self.policy.obs_dim();
         let batch = self.config.vf_batch_size;
         let mut order: Vec<usize> = (0..n).collect();
         let (mut total, mut count) = (0.0, 0usize);
         for _ in 0..self.config.vf_iters {
             shuffle(&mut order, rng);
             for rows in order.chunks_exact(batch) {
-                let idx = Tensor::from_iter(rows.iter().map(|r| *r as u32), &dev)?;
-                let prediction = self.value.forward(&obs.index_select(&idx, 0)?)?;
-                let loss = (prediction - targets.index_select(&idx, 0)?)?
-                    .sqr()?
-                    .mean_all()?;
-                total += f64::from(loss.to_scalar::<f32>()?);
+                for (k, &r) in rows.iter().enumerate() {
+                    self.batch_obs[k * o..(k + 1) * o].copy_from_slice(&obs[r * o..(r + 1) * o]);
+                    self.batch_targets[k] = targets[r] as f32;
+                }
+                let loss = self
+                    .value
+                    .loss_and_grad(&self.batch_obs, &self.batch_targets, batch);
+                total += f64::from(loss);
                 count += 1;
-                step(&mut self.value_opt, &vars, &loss, 0.0)?;
+                let (values, grads) = self.value.params_and_grads();
+                self.value_opt.step(values, grads);
             }
         }
         if !total.is_finite() {
