@@ -195,6 +195,7 @@ impl Study {
         let Some(&payload_g) = self.p.babble.payloads_g.get(dataset) else {
             tracing::info!("babbling done; training");
             self.stage = Stage::Train { since: ctx.now() };
+            ctx.set_progress("training (the trainer's status shows its progress)");
             self.publish(EpisodeSetup {
                 phase: Phase::Train as u64,
                 train_request: 1,
@@ -258,6 +259,16 @@ impl Study {
             ..Default::default()
         })?;
         ctx.request_reset();
+        let total: usize = self.p.experiments.iter().map(|e| e.trials).sum();
+        let done: usize = self.sets.iter().map(|r| r.episodes.len()).sum();
+        ctx.set_progress(&format!(
+            "episode {}/{total}: {} on the {:?} arm, {} g, trial {}",
+            done + 1,
+            s.shape.label(),
+            s.environment,
+            s.payload_g,
+            trial + 1
+        ));
         self.stage = Stage::Run { set, trial };
         self.running = Some(Running {
             setup,
@@ -478,6 +489,12 @@ impl Actor for Study {
                 }
             }
             self.stage = Stage::Babble { dataset, seen };
+            ctx.set_progress(&format!(
+                "babbling data set {}/{}: {seen}/{} samples",
+                dataset + 1,
+                self.p.babble.payloads_g.len(),
+                self.p.babble.samples
+            ));
             if seen >= self.p.babble.samples {
                 self.begin_babble(ctx, dataset + 1)?;
             }

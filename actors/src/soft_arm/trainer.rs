@@ -293,7 +293,17 @@ impl Trainer {
         };
         let before = fitter.steps();
         let name = fitter.spec().architecture();
-        match fitter.epoch(ctx.rng()) {
+        let queued = queue.len();
+        let epoch = fitter.epoch(ctx.rng());
+        if let Ok(Some(log)) = &epoch {
+            ctx.set_progress(&format!(
+                "fit {name}: epoch {}/{}, validation {:.2e}; {queued} more models queued",
+                log.epoch,
+                self.p.fit.max_epochs,
+                log.validation_mse
+            ));
+        }
+        match epoch {
             Ok(Some(log)) if log.epoch == 1 || log.epoch.is_multiple_of(10) => {
                 tracing::info!(
                     "[fit {name}] epoch {}/{}: train {:.2e}, validation {:.2e}, lr {:.1e}",
@@ -473,12 +483,19 @@ impl Trainer {
         let Stage::Learn(l) = &mut self.stage else {
             return Ok(());
         };
+        let updates = self
+            .p
+            .total_timesteps
+            .div_ceil(self.p.trpo.timesteps_per_batch);
+        ctx.set_progress(&format!(
+            "TRPO update {update}/{updates}: {} steps, rolling error {:.1} mm, policy v{}",
+            stats.timesteps,
+            rolling_error_m * 1e3,
+            l.published
+        ));
         if update == 1 || update.is_multiple_of(10) || finished {
             tracing::info!(
-                "[trpo] update {update}/{}: {} steps, rolling error {:.1} mm, KL {:.2e}, entropy {:.2}",
-                self.p
-                    .total_timesteps
-                    .div_ceil(self.p.trpo.timesteps_per_batch),
+                "[trpo] update {update}/{updates}: {} steps, rolling error {:.1} mm, KL {:.2e}, entropy {:.2}",
                 stats.timesteps,
                 rolling_error_m * 1e3,
                 stats.mean_kl,

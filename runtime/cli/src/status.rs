@@ -193,6 +193,9 @@ pub fn render(found: &Found, topology: Option<&Topology>, asked: Option<&Vec<Str
                     a.models.iter().map(|(m, v)| format!("{m} v{v}")).collect();
                 let _ = writeln!(s, "  {:<18} runs {}", "", models.join(", "));
             }
+            if let Some(p) = &a.progress {
+                let _ = writeln!(s, "  {:<18} {p}", "");
+            }
         }
         let _ = writeln!(s);
     }

@@ -249,6 +249,15 @@ impl Context {
         self.live.as_ref()
     }
 
+    /// Shows `text` as this actor's progress in `runtime status` (a line, replacing the last:
+    /// `update 120/2930, rolling error 31.0 mm`). For actors off the realtime path (it takes
+    /// a lock); a run without status ignores it.
+    pub fn set_progress(&self, text: &str) {
+        if let Some(live) = &self.live {
+            live.set_progress(text);
+        }
+    }
+
     /// The run's shared control.
     pub(crate) fn run_control(&self) -> &Arc<RunControl> {
         &self.control

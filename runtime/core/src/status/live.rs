@@ -104,6 +104,9 @@ pub struct LastError {
     pub at: Instant,
 }
 
+/// The longest progress line an actor's status carries, in characters.
+pub const PROGRESS_CHARS: usize = 160;
+
 /// One actor's live counters; see the module docs.
 pub struct ActorLive {
     ticks: AtomicU64,
@@ -118,6 +121,7 @@ pub struct ActorLive {
     drops: Mutex<Vec<Arc<AtomicU64>>>,
     last_error: Mutex<Option<LastError>>,
     models: Mutex<BTreeMap<String, u64>>,
+    progress: Mutex<Option<String>>,
 }
 
 impl Default for ActorLive {
@@ -135,6 +139,7 @@ impl Default for ActorLive {
             drops: Mutex::new(Vec::new()),
             last_error: Mutex::new(None),
             models: Mutex::new(BTreeMap::new()),
+            progress: Mutex::new(None),
         }
     }
 }
@@ -253,6 +258,22 @@ impl ActorLive {
     /// The model versions the actor runs.
     pub fn model_versions(&self) -> BTreeMap<String, u64> {
         self.models
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
+    }
+
+    /// Shows what a long-running actor is doing, in a line (`update 120/2930, rolling error
+    /// 31.0 mm`); not for realtime threads: it locks. Longer text is cut at
+    /// [`PROGRESS_CHARS`] characters.
+    pub fn set_progress(&self, text: &str) {
+        let text: String = text.chars().take(PROGRESS_CHARS).collect();
+        *self.progress.lock().unwrap_or_else(PoisonError::into_inner) = Some(text);
+    }
+
+    /// The actor's last progress line, if it set one.
+    pub fn progress(&self) -> Option<String> {
+        self.progress
             .lock()
             .unwrap_or_else(PoisonError::into_inner)
             .clone()

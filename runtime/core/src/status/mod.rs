@@ -127,6 +127,9 @@ pub struct ActorStatus {
     /// The model versions it runs (hot-swapping actors), by model name.
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub models: std::collections::BTreeMap<String, u64>,
+    /// What a long-running actor last said it is doing ([`crate::Context::set_progress`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub progress: Option<String>,
 }
 
 /// One actor as the board shows it.
@@ -233,6 +236,7 @@ impl Board {
                         .quantile(0.5)
                         .map(|_| us(a.live.wakeups().max())),
                     models: a.live.model_versions(),
+                    progress: a.live.progress(),
                 }
             })
             .collect();
@@ -289,6 +293,18 @@ mod tests {
             (0, None, "on x")
         );
         assert_eq!(s.sim_time_s, None);
+        assert_eq!((p.progress.as_deref(), idle.progress.as_deref()), (None, None));
+        // A long-running actor's progress line shows, the last one only, cut to length.
+        live.set_progress("update 1/2930");
+        live.set_progress("update 2/2930, rolling error 31.0 mm");
+        let s = board.snapshot();
+        assert_eq!(
+            s.actors[0].progress.as_deref(),
+            Some("update 2/2930, rolling error 31.0 mm")
+        );
+        live.set_progress(&"é".repeat(500));
+        let long = board.snapshot().actors[0].progress.clone().expect("progress");
+        assert_eq!(long.chars().count(), live::PROGRESS_CHARS);
         // A deterministic run's status says how far simulated time has got.
         let clock = crate::clock::Clock::sim();
         clock.set(crate::clock::Time::ZERO.after(Duration::from_millis(2500)));
