@@ -9,34 +9,23 @@
 //!
 //! `J v` is the tangent of μ along `v`, pushed forward through the layers by hand:
 //! `dz = dW h + W dh + db`, `dh' = φ'(z) ⊙ dz` (for tanh `φ' = 1 − h'²`), in `f64` from
-//! activations cached when the operator is built. `Jᵀ u` is the gradient of `Σ μ · u` with `u`
-//! held constant, pulled back through the same cached layers: `∂W = δᵀ h`, `∂b = Σ δ`,
-//! `δ ← (δ W) ⊙ φ'(z)` (candle's backward pass did this first; its per-operation cost was most
-//! of an update's training step, see docs/soft_arm.md's TRPO benchmark). SB2 adds `cg_damping · v`, and so does
+//! activations cached when the operator is built; `Jᵀ u` is the gradient of `Σ μ · u` with `u`
+//! held constant, pulled back through the same layers: `∂W = δᵀ h`, `∂b = Σ δ`,
+//! `δ ← (δ W) ⊙ φ'(z)` ([`super::linearised`]). SB2 adds `cg_damping · v`, and so does
 //! [`FisherOperator::apply`].
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DVector;
 
 use super::RlError;
 use super::gaussian::GaussianPolicy;
-use crate::nn::{Activation, Trainable};
-
-/// One layer's part of the tangent pass.
-struct Layer {
-    /// `[out, in]`.
-    weight: DMatrix<f64>,
-    /// The layer's input for every state, `[N, in]`.
-    input: DMatrix<f64>,
-    /// `φ'(z)` for every state, `[N, out]`; `None` for the linear output layer.
-    slope: Option<DMatrix<f64>>,
-}
+use super::linearised::Linearised;
+use crate::nn::MlpSpec;
 
 /// `v ↦ (F + damping·I) v` at the policy's parameters when built, over a set of states.
 pub struct FisherOperator {
-    layers: Vec<Layer>,
+    net: Linearised,
     /// σ⁻² per action dimension.
     inv_var: Vec<f64>,
-    mean_params: usize,
     damping: f64,
 }
 
@@ -44,68 +33,41 @@ impl FisherOperator {
     /// The operator of `policy` at its current parameters over the states `obs` (rows of
     /// `obs_dim` values), with `damping` added.
     pub fn new(policy: &GaussianPolicy, obs: &[f32], damping: f64) -> Result<Self, RlError> {
-        let spec = policy.spec();
-        let o = spec.input();
-        let n = obs.len() / o;
-        if n == 0 || obs.len() != n * o {
+        Self::at(policy.spec(), policy.flat()?.as_slice(), obs, damping)
+    }
+
+    /// The operator of the policy `spec` at the flat parameters `theta` (the mean network's,
+    /// then log σ) over the states `obs`, with `damping` added.
+    pub fn at(spec: &MlpSpec, theta: &[f64], obs: &[f32], damping: f64) -> Result<Self, RlError> {
+        let net = Linearised::at(spec, theta, obs)?;
+        let expected = net.params() + spec.output();
+        if theta.len() != expected {
             return Err(RlError::Length {
-                what: "Fisher states (whole observations, at least one)",
-                expected: n.max(1) * o,
-                got: obs.len(),
+                what: "flat policy parameters",
+                expected,
+                got: theta.len(),
             });
         }
-        let tensors = policy.mean_net().tensors()?;
-        let dims = spec.layers();
-        let mut h = DMatrix::from_row_iterator(n, o, obs.iter().map(|x| f64::from(*x)));
-        let mut layers = Vec::with_capacity(dims.len());
-        for (k, (i, out)) in dims.iter().copied().enumerate() {
-            let w =
-                crate::nn::weights::tensor(&tensors, &format!("net.{}.weight", 2 * k), i * out)?;
-            let b = crate::nn::weights::tensor(&tensors, &format!("net.{}.bias", 2 * k), out)?;
-            let weight = DMatrix::from_row_iterator(out, i, w.iter().map(|x| f64::from(*x)));
-            let mut z = &h * weight.transpose();
-            for mut row in z.row_iter_mut() {
-                for (zc, bc) in row.iter_mut().zip(b) {
-                    *zc += f64::from(*bc);
-                }
-            }
-            let last = k + 1 == dims.len();
-            let (next, slope) = if last {
-                (z, None)
-            } else {
-                let act = spec.activation;
-                let hn = z.map(|x| activate(act, x));
-                let slope = z.zip_map(&hn, |x, y| derivative(act, x, y));
-                (hn, Some(slope))
-            };
-            layers.push(Layer {
-                weight,
-                input: std::mem::replace(&mut h, next),
-                slope,
-            });
-        }
-        let inv_var = policy
-            .log_std()
-            .to_vec1::<f32>()?
-            .into_iter()
-            .map(|ls| (-2.0 * f64::from(ls)).exp())
+        let inv_var = theta[net.params()..]
+            .iter()
+            .map(|ls| (-2.0 * ls).exp())
             .collect();
         Ok(Self {
-            layers,
+            net,
             inv_var,
-            mean_params: policy.num_mean_params(),
             damping,
         })
     }
 
     /// States the product averages over.
     pub fn states(&self) -> usize {
-        self.layers.first().map_or(0, |l| l.input.nrows())
+        self.net.states()
     }
 
     /// `(F + damping·I) v` for a flat vector `v` in the policy's parameter order.
     pub fn apply(&self, v: &DVector<f64>) -> Result<DVector<f64>, RlError> {
-        let expected = self.mean_params + self.inv_var.len();
+        let m = self.net.params();
+        let expected = m + self.inv_var.len();
         if v.len() != expected {
             return Err(RlError::Length {
                 what: "Fisher-vector product's vector",
@@ -114,113 +76,29 @@ impl FisherOperator {
             });
         }
         let v = v.as_slice();
-        // J v: the tangent of μ along v, layer by layer.
-        let mut at = 0;
-        let mut dh: Option<DMatrix<f64>> = None;
-        for layer in &self.layers {
-            let (out, i) = layer.weight.shape();
-            let dw = DMatrix::from_row_slice(out, i, &v[at..at + out * i]);
-            at += out * i;
-            let db = &v[at..at + out];
-            at += out;
-            let mut dz = &layer.input * dw.transpose();
-            if let Some(dh) = &dh {
-                dz += dh * layer.weight.transpose();
-            }
-            for mut row in dz.row_iter_mut() {
-                for (x, b) in row.iter_mut().zip(db) {
-                    *x += b;
-                }
-            }
-            dh = Some(match &layer.slope {
-                Some(s) => dz.component_mul(s),
-                None => dz,
-            });
-        }
-        let Some(dmu) = dh else {
-            return Err(RlError::Length {
-                what: "mean network layers",
-                expected: 1,
-                got: 0,
-            });
-        };
-        // u = diag(σ⁻²) J v / N; then Jᵀ u, the gradient of Σ μ·u, back through the layers.
-        let n = dmu.nrows();
-        let mut delta = dmu;
-        for mut row in delta.row_iter_mut() {
+        // u = diag(σ⁻²) J v / N; then Jᵀ u.
+        let mut u = self.net.tangent(&v[..m]);
+        let n = u.nrows() as f64;
+        for mut row in u.row_iter_mut() {
             for (x, iv) in row.iter_mut().zip(&self.inv_var) {
-                *x *= iv / n as f64;
+                *x *= iv / n;
             }
         }
-        let mut jtu = vec![0.0; self.mean_params];
-        let mut end = self.mean_params;
-        for (k, layer) in self.layers.iter().enumerate().rev() {
-            let (out, i) = layer.weight.shape();
-            let bias = end - out;
-            let weight = bias - out * i;
-            // ∂/∂W = δᵀ · input (row-major [out, in]), ∂/∂b = Σ rows of δ.
-            let dw = delta.transpose() * &layer.input;
-            for r in 0..out {
-                for c in 0..i {
-                    jtu[weight + r * i + c] = dw[(r, c)];
-                }
-                jtu[bias + r] = delta.column(r).sum();
-            }
-            end = weight;
-            if k > 0 {
-                let below = &self.layers[k - 1];
-                delta = &delta * &layer.weight;
-                if let Some(s) = &below.slope {
-                    delta.component_mul_assign(s);
-                }
-            }
+        let jtu = self.net.adjoint(u);
+        let mut out = DVector::zeros(expected);
+        out.rows_mut(0, m).copy_from_slice(&jtu);
+        for k in m..expected {
+            out[k] = 2.0 * v[k];
         }
-        let mut fv = DVector::zeros(expected);
-        fv.rows_mut(0, self.mean_params).copy_from_slice(&jtu);
-        for k in self.mean_params..expected {
-            fv[k] = 2.0 * v[k];
-        }
-        fv.axpy(self.damping, &DVector::from_column_slice(v), 1.0);
-        Ok(fv)
-    }
-}
-
-/// φ(x) in `f64`.
-fn activate(act: Activation, x: f64) -> f64 {
-    match act {
-        Activation::Tanh => x.tanh(),
-        Activation::Relu => x.max(0.0),
-        Activation::Elu => {
-            if x > 0.0 {
-                x
-            } else {
-                x.exp_m1()
-            }
-        }
-        Activation::Sigmoid => 1.0 / (1.0 + (-x).exp()),
-    }
-}
-
-/// φ'(x), given `y = φ(x)`.
-fn derivative(act: Activation, x: f64, y: f64) -> f64 {
-    match act {
-        Activation::Tanh => 1.0 - y * y,
-        Activation::Relu => f64::from(u8::from(x > 0.0)),
-        Activation::Elu => {
-            if x > 0.0 {
-                1.0
-            } else {
-                y + 1.0
-            }
-        }
-        Activation::Sigmoid => y * (1.0 - y),
+        out.axpy(self.damping, &DVector::from_column_slice(v), 1.0);
+        Ok(out)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nn::MlpSpec;
+    use crate::nn::Activation;
     use crate::rl::standard_normal;
     use candle_core::{Device, Tensor};
     use rand::SeedableRng;

@@ -49,10 +49,13 @@
 //! # Determinism and speed
 //! Every draw takes the caller's generator in a fixed order, so a seed gives the same bits.
 //! Rollouts run the policy's mean in the batched `f32` engine ([`crate::nn::Mlp`]) with
-//! buffers allocated once ([`PolicySampler`], [`RolloutCollector`]); candle sees whole
-//! batches only (the surrogate's gradient once per update, old log-probabilities, the line
-//! search). The Fisher products and the value network's minibatches, which are many small
-//! operations, run without it (nalgebra in `f64`; [`crate::nn::backprop`]).
+//! buffers allocated once ([`PolicySampler`], [`RolloutCollector`]). The update itself runs
+//! without candle, whose per-operation cost (and scalar `tanhf`) was most of its time on
+//! networks this small: the surrogate's gradient, the Fisher products and the line search in
+//! closed form over the mean network in `f64` (nalgebra; `surrogate.rs`, `linearised.rs`,
+//! each checked against candle's autograd in its tests), the value network's minibatches by
+//! [`crate::nn::backprop`]. The policy is still a candle network: it is what the weights file
+//! and the other learners' code use.
 
 mod cg;
 mod env;
@@ -60,7 +63,9 @@ mod fvp;
 mod gae;
 mod gaussian;
 mod init;
+mod linearised;
 mod point;
+mod surrogate;
 mod trpo;
 
 #[cfg(test)]

@@ -8,9 +8,7 @@ use std::ops::Range;
 use super::{Params, add_column_sums, gemm, mse_grad};
 use crate::nn::{LstmSpec, WeightsError};
 
-fn sigmoid(z: f32) -> f32 {
-    1.0 / (1.0 + (-z).exp())
-}
+use crate::nn::kernels::{sigmoid, tanh};
 
 struct Layer {
     input: usize,
@@ -186,7 +184,7 @@ impl LstmTrainer {
                         let (gi, gf, gg, go) = (
                             sigmoid(g[j]),
                             sigmoid(g[h + j]),
-                            g[2 * h + j].tanh(),
+                            tanh(g[2 * h + j]),
                             sigmoid(g[3 * h + j]),
                         );
                         g[j] = gi;
@@ -195,7 +193,7 @@ impl LstmTrainer {
                         g[3 * h + j] = go;
                         let c_prev = if t > 0 { done[t - 1].c[b * h + j] } else { 0.0 };
                         let c = gf * c_prev + gi * gg;
-                        let tc = c.tanh();
+                        let tc = tanh(c);
                         cur.c[b * h + j] = c;
                         cur.tanh_c[b * h + j] = tc;
                         cur.h[b * h + j] = go * tc;

@@ -6,23 +6,23 @@ use std::ops::Range;
 use super::{Params, add_column_sums, gemm, mse_grad};
 use crate::nn::{Activation, Architecture, MlpSpec, WeightsError};
 
-/// `f(z)` of `activation`, exactly (training wants no approximation).
+/// `f(z)` of `activation`, as the inference kernels compute it ([`crate::nn::kernels`]: the
+/// fast exponential, within ~2·10⁻⁷ of the exact function, which is `f32`'s own rounding).
+/// libm's scalar `tanhf` was most of a TRPO update's training step (a million calls per
+/// update, see docs/soft_arm.md); these vectorise.
+#[inline(always)]
 pub(crate) fn activate(activation: Activation, z: f32) -> f32 {
+    use crate::nn::kernels;
     match activation {
-        Activation::Tanh => z.tanh(),
-        Activation::Relu => z.max(0.0),
-        Activation::Elu => {
-            if z > 0.0 {
-                z
-            } else {
-                z.exp_m1()
-            }
-        }
-        Activation::Sigmoid => 1.0 / (1.0 + (-z).exp()),
+        Activation::Tanh => kernels::tanh(z),
+        Activation::Relu => kernels::relu(z),
+        Activation::Elu => kernels::elu(z),
+        Activation::Sigmoid => kernels::sigmoid(z),
     }
 }
 
 /// `f′(z)` from the output `a = f(z)`.
+#[inline(always)]
 pub(crate) fn derivative(activation: Activation, a: f32) -> f32 {
     match activation {
         Activation::Tanh => 1.0 - a * a,

@@ -5,8 +5,6 @@ mod config;
 
 use std::ops::ControlFlow;
 
-use candle_core::{Device, Tensor};
-
 pub use config::{PAPER_TOTAL_TIMESTEPS, TrpoConfig};
 
 use super::RlError;
@@ -14,7 +12,8 @@ use super::cg::conjugate_gradient;
 use super::env::{Rollout, RolloutCollector, VecEnv};
 use super::fvp::FisherOperator;
 use super::gae::gae;
-use super::gaussian::{GaussianPolicy, log_prob};
+use super::gaussian::GaussianPolicy;
+use super::surrogate::{Surrogate, entropy};
 use super::init::orthogonal_mlp;
 use crate::nn::backprop::{Adam, MlpTrainer, Params};
 use crate::nn::train::shuffle;
@@ -184,10 +183,6 @@ impl Trpo {
         let (o, a) = (self.policy.obs_dim(), self.policy.act_dim());
         let n = rollout.len();
         check_rollout(rollout, o, a)?;
-        let dev = Device::Cpu;
-        let obs = Tensor::from_slice(&rollout.obs, (n, o), &dev)?;
-        let act = Tensor::from_slice(&rollout.actions, (n, a), &dev)?;
-
         // Advantages and value targets from the values before this update.
         let values = self.values(&rollout.obs);
         let last_values = self.values(&rollout.last_obs);
@@ -205,23 +200,22 @@ impl Trpo {
         )?;
         let explained_variance = explained_variance(&values, &ret);
         standardise(&mut adv);
-        let adv = Tensor::from_vec(adv.iter().map(|x| *x as f32).collect(), n, &dev)?;
 
-        // π_old, held constant (log σ copied: a variable's storage is written in place).
-        let old_mean = self.policy.mean(&obs)?.detach();
-        let old_log_std = self.policy.log_std().copy()?.detach();
-        let old_logp = log_prob(&old_mean, &old_log_std, &act)?.detach();
-        let entcoeff = c.entcoeff;
-        let gain = |policy: &GaussianPolicy| -> candle_core::Result<Tensor> {
-            let ratio = (policy.log_prob(&obs, &act)? - &old_logp)?.exp()?;
-            let surrogate = (ratio * &adv)?.mean_all()?;
-            surrogate + (policy.entropy()? * entcoeff)?
-        };
-        let scalar = |t: Tensor| -> Result<f64, RlError> { Ok(f64::from(t.to_scalar::<f32>()?)) };
-
-        let gain_before = gain(&self.policy)?;
-        let g = self.policy.flat_grad(&gain_before)?;
-        let gain_before = scalar(gain_before)?;
+        // The surrogate around π_old, its gradient, and the KL of a step, in closed form.
+        let spec = self.policy.spec().clone();
+        let theta_before = self.policy.flat()?;
+        let surrogate = Surrogate::new(
+            &spec,
+            &theta_before,
+            &rollout.obs,
+            &rollout.actions,
+            &adv,
+            c.entcoeff,
+        )?;
+        let (gain_before, g) = surrogate.gain_and_gradient();
+        if !gain_before.is_finite() || !g.iter().all(|x| x.is_finite()) {
+            return Err(RlError::NonFinite("the surrogate's gradient"));
+        }
         let mut stats = UpdateStats {
             update: self.updates + 1,
             timesteps: self.timesteps + n,
@@ -241,6 +235,7 @@ impl Trpo {
 
         // The natural step, scaled to the trust region, and the line search. A zero gradient
         // (SB2: "Got zero gradient. not updating") leaves the policy as it is.
+        let mut theta = theta_before.clone();
         if g.amax() > 0.0 {
             let stride_rows: Vec<f32> = rollout
                 .obs
@@ -249,7 +244,12 @@ impl Trpo {
                 .flatten()
                 .copied()
                 .collect();
-            let fisher = FisherOperator::new(&self.policy, &stride_rows, self.config.cg_damping)?;
+            let fisher = FisherOperator::at(
+                &spec,
+                theta_before.as_slice(),
+                &stride_rows,
+                self.config.cg_damping,
+            )?;
             let cg = conjugate_gradient(
                 |v| fisher.apply(v),
                 &g,
@@ -265,29 +265,28 @@ impl Trpo {
                 let full_step = &cg.x / (shs / self.config.max_kl).sqrt();
                 stats.expected_improvement = g.dot(&full_step);
                 let kl_bound = self.config.kl_tolerance * self.config.max_kl;
-                let theta_before = self.policy.flat()?;
                 let mut fraction = 1.0;
                 for tries in 1..=self.config.line_search_steps {
                     stats.line_search_steps = tries;
-                    self.policy
-                        .set_flat(&(&theta_before + &full_step * fraction))?;
-                    let improve = scalar(gain(&self.policy)?)? - gain_before;
-                    let kl = scalar(self.policy.kl_from(&old_mean, &old_log_std, &obs)?)?;
+                    let candidate = &theta_before + &full_step * fraction;
+                    let (gain, kl) = surrogate.gain_and_kl(&candidate)?;
+                    let improve = gain - gain_before;
                     if improve.is_finite() && kl.is_finite() && kl <= kl_bound && improve >= 0.0 {
                         stats.accepted = true;
                         stats.mean_kl = kl;
                         stats.surrogate_improvement = improve;
+                        theta = candidate;
                         break;
                     }
                     fraction *= 0.5;
                 }
-                if !stats.accepted {
-                    // "couldn't compute a good step": the old parameters stay.
-                    self.policy.set_flat(&theta_before)?;
-                }
+                // Else "couldn't compute a good step": the old parameters stay.
             }
         }
-        stats.entropy = scalar(self.policy.entropy()?)?;
+        if stats.accepted {
+            self.policy.set_flat(&theta)?;
+        }
+        stats.entropy = entropy(&theta.as_slice()[theta.len() - a..]);
         stats.value_loss = self.fit_value(&rollout.obs, &ret, rng)?;
         self.timesteps += n;
         self.updates += 1;
