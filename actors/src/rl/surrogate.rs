@@ -79,7 +79,11 @@ impl<'a> Surrogate<'a> {
     /// The gain at θ_old and its gradient there, flat.
     pub(crate) fn gain_and_gradient(&self) -> (f64, DVector<f64>) {
         let (n, a) = (self.old.states(), self.spec.output());
-        let inv_var: Vec<f64> = self.old_log_std.iter().map(|ls| (-2.0 * ls).exp()).collect();
+        let inv_var: Vec<f64> = self
+            .old_log_std
+            .iter()
+            .map(|ls| (-2.0 * ls).exp())
+            .collect();
         let mu = self.old.mean();
         let mut u = DMatrix::zeros(n, a);
         let mut g_log_std = vec![self.entcoeff; a];
@@ -93,7 +97,8 @@ impl<'a> Surrogate<'a> {
         }
         let mut g = self.old.adjoint(u);
         g.extend(g_log_std);
-        let gain = self.adv.iter().sum::<f64>() / n as f64 + self.entcoeff * entropy(&self.old_log_std);
+        let gain =
+            self.adv.iter().sum::<f64>() / n as f64 + self.entcoeff * entropy(&self.old_log_std);
         (gain, DVector::from_vec(g))
     }
 
@@ -145,8 +150,12 @@ mod tests {
         policy.set_flat(&theta).expect("set");
         let theta = policy.flat().expect("flat (as f32 holds it)");
         let n = 9;
-        let obs: Vec<f32> = (0..n * 3).map(|_| standard_normal(&mut rng) as f32).collect();
-        let act: Vec<f32> = (0..n * 2).map(|_| standard_normal(&mut rng) as f32).collect();
+        let obs: Vec<f32> = (0..n * 3)
+            .map(|_| standard_normal(&mut rng) as f32)
+            .collect();
+        let act: Vec<f32> = (0..n * 2)
+            .map(|_| standard_normal(&mut rng) as f32)
+            .collect();
         let adv: Vec<f64> = (0..n).map(|_| standard_normal(&mut rng)).collect();
         let entcoeff = 0.01;
         let s = Surrogate::new(&spec, &theta, &obs, &act, &adv, entcoeff).expect("surrogate");
@@ -155,8 +164,8 @@ mod tests {
         let dev = Device::Cpu;
         let obs_t = Tensor::from_slice(&obs, (n, 3), &dev).expect("obs");
         let act_t = Tensor::from_slice(&act, (n, 2), &dev).expect("act");
-        let adv_t = Tensor::from_vec(adv.iter().map(|x| *x as f32).collect(), n, &dev)
-            .expect("adv");
+        let adv_t =
+            Tensor::from_vec(adv.iter().map(|x| *x as f32).collect(), n, &dev).expect("adv");
         let old_mean = policy.mean(&obs_t).expect("mean").detach();
         let old_log_std = policy.log_std().copy().expect("copy").detach();
         let old_logp = crate::rl::gaussian::log_prob(&old_mean, &old_log_std, &act_t)
@@ -195,7 +204,10 @@ mod tests {
                 .expect("kl"),
         );
         assert!((gain2 - want_gain2).abs() < 1e-5, "{gain2} vs {want_gain2}");
-        assert!((kl2 - want_kl2).abs() < 1e-5 * (1.0 + want_kl2), "{kl2} vs {want_kl2}");
+        assert!(
+            (kl2 - want_kl2).abs() < 1e-5 * (1.0 + want_kl2),
+            "{kl2} vs {want_kl2}"
+        );
         assert!(kl2 > 1e-4, "a step that moves the policy");
         // At θ_old the KL is zero and the gain the one the gradient was taken at.
         let (gain0, kl0) = s.gain_and_kl(&theta).expect("at θ_old");

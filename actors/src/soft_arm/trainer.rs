@@ -298,9 +298,7 @@ impl Trainer {
         if let Ok(Some(log)) = &epoch {
             ctx.set_progress(&format!(
                 "fit {name}: epoch {}/{}, validation {:.2e}; {queued} more models queued",
-                log.epoch,
-                self.p.fit.max_epochs,
-                log.validation_mse
+                log.epoch, self.p.fit.max_epochs, log.validation_mse
             ));
         }
         match epoch {

@@ -293,7 +293,10 @@ mod tests {
             (0, None, "on x")
         );
         assert_eq!(s.sim_time_s, None);
-        assert_eq!((p.progress.as_deref(), idle.progress.as_deref()), (None, None));
+        assert_eq!(
+            (p.progress.as_deref(), idle.progress.as_deref()),
+            (None, None)
+        );
         // A long-running actor's progress line shows, the last one only, cut to length.
         live.set_progress("update 1/2930");
         live.set_progress("update 2/2930, rolling error 31.0 mm");
@@ -303,7 +306,10 @@ mod tests {
             Some("update 2/2930, rolling error 31.0 mm")
         );
         live.set_progress(&"é".repeat(500));
-        let long = board.snapshot().actors[0].progress.clone().expect("progress");
+        let long = board.snapshot().actors[0]
+            .progress
+            .clone()
+            .expect("progress");
         assert_eq!(long.chars().count(), live::PROGRESS_CHARS);
         // A deterministic run's status says how far simulated time has got.
         let clock = crate::clock::Clock::sim();
