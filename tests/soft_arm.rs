@@ -187,6 +187,13 @@ fn the_report_scores_the_recorded_episodes_as_the_study_did() {
     }
     let report = figures::report(&messages).expect("a soft-arm report");
     assert_eq!(report.table.rows.len(), 4);
+    assert!(
+        report
+            .table
+            .rows
+            .iter()
+            .all(|r| r.len() == report.table.header.len())
+    );
     let names: Vec<&str> = report.figures.iter().map(|f| f.name.as_str()).collect();
     for name in [
         "training_curve",

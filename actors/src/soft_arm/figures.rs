@@ -267,6 +267,32 @@ fn error_figure(table: PaperTable, sets: &[&SetResult]) -> Figure {
     }
 }
 
+/// How far the end-effector moved between consecutive scored samples of a set's trials, mm
+/// (mean, max), and how far its reference did (mean): a smooth tracker moves about as far as
+/// its reference, a bang-bang one much farther.
+fn steps_mm(set: &SetResult) -> ((f64, f64), f64) {
+    let dist =
+        |a: [f64; 3], b: [f64; 3]| 1e3 * (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt();
+    let (mut ee, mut reference, mut max, mut n) = (0.0, 0.0, 0.0f64, 0usize);
+    for e in &set.episodes {
+        let refs: Vec<[f64; 3]> = e
+            .path
+            .iter()
+            .zip(&e.errors)
+            .map(|(p, d)| std::array::from_fn(|i| p[i] - d[i]))
+            .collect();
+        for k in 1..e.path.len() {
+            let step = dist(e.path[k], e.path[k - 1]);
+            ee += step;
+            max = max.max(step);
+            reference += dist(refs[k], refs[k - 1]);
+            n += 1;
+        }
+    }
+    let n = n.max(1) as f64;
+    ((ee / n, max), reference / n)
+}
+
 /// The test sets of a recorded study, scored as the study scored them live (see the module
 /// docs), in the order they ran.
 pub fn scored_sets(messages: &[Recorded]) -> Vec<SetResult> {
@@ -318,6 +344,8 @@ pub fn report(messages: &[Recorded]) -> Option<Report> {
             "|Δz| ours",
             "|Δz| paper",
             "mean mm",
+            "step mm (mean / max)",
+            "reference step mm",
         ]
         .map(str::to_owned)
         .to_vec(),
@@ -349,11 +377,14 @@ pub fn report(messages: &[Recorded]) -> Option<Report> {
             ));
         }
         row.push(format!("{:.1}", set.mean_error_mm()));
+        let (ee, reference) = steps_mm(set);
+        row.push(format!("{:.1} / {:.1}", ee.0, ee.1));
+        row.push(format!("{:.1}", reference));
         table.rows.push(row);
     }
     figures.extend(by_table.values().map(|(t, sets)| error_figure(*t, sets)));
     let mut notes = vec![
-        "IQRs are [25th 75th] percentiles of |Δ| per axis over every scored sample of a set's trials, ours then the paper's; * = a payload not seen in babbling.".to_owned(),
+        "IQRs are [25th 75th] percentiles of |Δ| per axis over every scored sample of a set's trials, ours then the paper's; * = a payload not seen in babbling; steps are the end-effector's and the reference's moves between consecutive 0.1 s samples.".to_owned(),
     ];
     if !study.fits.is_empty() {
         notes.extend(table_one(&study.fits).lines().map(str::to_owned));
