@@ -23,11 +23,16 @@ use runtime_core::report::{Figure, Report, Series, Style, Table};
 use serde::de::DeserializeOwned;
 
 use super::msgs::{Environment, EpisodeSetup, FitResult, Phase, Points, TrainingStatus};
-use super::paths::Shape;
+use super::paths::{Shape, TaskSpace};
 use super::report::{EpisodeRecord, PaperTable, SetResult, table_one};
 
 /// The paper's training-curve plateau (Fig. 5), mm.
 pub const PAPER_PLATEAU_MM: f64 = 8.5;
+
+/// Voxel side for the reachability column, m: finer than the training paths' 2 cm, so that
+/// "inside" means within about 1–2 cm of a babbled position; 5 mm leaves gaps that 30 000
+/// babbling samples do not fill.
+pub const REACH_VOXEL_M: f64 = 0.01;
 
 /// The topics the report reads; a topology's `record.topics` should hold them.
 pub const TOPICS: [&str; 6] = [
@@ -60,6 +65,8 @@ struct Study {
     /// The setups of `sets`, by set.
     setups: Vec<EpisodeSetup>,
     babbled_g: Vec<f64>,
+    /// The plant's end-effector while babbling, per data set (as `babbled_g`).
+    babbled_ee: Vec<Vec<[f64; 3]>>,
     fits: Vec<FitResult>,
     curve: Vec<(f64, f64)>,
 }
@@ -69,6 +76,7 @@ impl Study {
         let mut study = Study::default();
         let (mut truth, mut learned): (Option<Points>, Option<Points>) = (None, None);
         let mut running: Option<Running> = None;
+        let mut babbling = false;
         // The study publishes an episode's setup at the tick of the observation it acts on:
         // that observation ends the episode before (its last scored sample) and is not part
         // of the next one, so it comes first.
@@ -81,8 +89,12 @@ impl Study {
                         continue;
                     };
                     study.close(running.take());
+                    babbling = Phase::from_u64(s.phase) == Some(Phase::Babble);
                     match Phase::from_u64(s.phase) {
-                        Some(Phase::Babble) => study.babbled_g.push(s.payload_g),
+                        Some(Phase::Babble) => {
+                            study.babbled_g.push(s.payload_g);
+                            study.babbled_ee.push(Vec::new());
+                        }
                         Some(Phase::Run) => {
                             running = Shape::from_u32(s.shape).map(|shape| Running {
                                 setup: s,
@@ -95,7 +107,12 @@ impl Study {
                         _ => {}
                     }
                 }
-                "/plant/truth" => truth = decode(m, "soft_arm.Points").or(truth),
+                "/plant/truth" => {
+                    truth = decode(m, "soft_arm.Points").or(truth);
+                    if babbling && let (Some(p), Some(set)) = (truth, study.babbled_ee.last_mut()) {
+                        set.push(p.ee);
+                    }
+                }
                 "/learned/points" => learned = decode(m, "soft_arm.Points").or(learned),
                 "/mocap/observation" => {
                     let Some(run) = running.as_mut() else {
@@ -267,6 +284,31 @@ fn error_figure(table: PaperTable, sets: &[&SetResult]) -> Figure {
     }
 }
 
+impl Study {
+    /// The share of a set's reference points inside the task space babbling reached with the
+    /// babbled payload nearest the set's (the plant's end-effector while babbling, in
+    /// [`REACH_VOXEL_M`] voxels and their neighbours: within about 1–2 cm of where it went),
+    /// %; `None` without babbling recorded.
+    fn reachable_percent(&self, set: &SetResult) -> Option<f64> {
+        let nearest = (0..self.babbled_g.len())
+            .filter(|&k| !self.babbled_ee[k].is_empty())
+            .min_by(|&a, &b| {
+                let d = |k: usize| (self.babbled_g[k] - set.payload_g).abs();
+                d(a).total_cmp(&d(b))
+            })?;
+        let space = TaskSpace::from_points(&self.babbled_ee[nearest], REACH_VOXEL_M);
+        let (mut inside, mut n) = (0usize, 0usize);
+        for e in &set.episodes {
+            for (p, d) in e.path.iter().zip(&e.errors) {
+                let r: [f64; 3] = std::array::from_fn(|i| p[i] - d[i]);
+                inside += usize::from(space.contains(&r));
+                n += 1;
+            }
+        }
+        (n > 0).then(|| 100.0 * inside as f64 / n as f64)
+    }
+}
+
 /// How far the end-effector moved between consecutive scored samples of a set's trials, mm
 /// (mean, max), and how far its reference did (mean): a smooth tracker moves about as far as
 /// its reference, a bang-bang one much farther.
@@ -346,6 +388,7 @@ pub fn report(messages: &[Recorded]) -> Option<Report> {
             "mean mm",
             "step mm (mean / max)",
             "reference step mm",
+            "reference in babbled space %",
         ]
         .map(str::to_owned)
         .to_vec(),
@@ -380,11 +423,16 @@ pub fn report(messages: &[Recorded]) -> Option<Report> {
         let (ee, reference) = steps_mm(set);
         row.push(format!("{:.1} / {:.1}", ee.0, ee.1));
         row.push(format!("{:.1}", reference));
+        row.push(
+            study
+                .reachable_percent(set)
+                .map_or_else(|| "–".into(), |r| format!("{r:.0}")),
+        );
         table.rows.push(row);
     }
     figures.extend(by_table.values().map(|(t, sets)| error_figure(*t, sets)));
     let mut notes = vec![
-        "IQRs are [25th 75th] percentiles of |Δ| per axis over every scored sample of a set's trials, ours then the paper's; * = a payload not seen in babbling; steps are the end-effector's and the reference's moves between consecutive 0.1 s samples.".to_owned(),
+        "IQRs are [25th 75th] percentiles of |Δ| per axis over every scored sample of a set's trials, ours then the paper's; * = a payload not seen in babbling; steps are the end-effector's and the reference's moves between consecutive 0.1 s samples; the last column is the share of the reference within about 1–2 cm of where the plant's end-effector went while babbling with the nearest babbled payload (1 cm voxels and their neighbours).".to_owned(),
     ];
     if !study.fits.is_empty() {
         notes.extend(table_one(&study.fits).lines().map(str::to_owned));
