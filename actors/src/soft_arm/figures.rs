@@ -65,8 +65,9 @@ struct Study {
     /// The setups of `sets`, by set.
     setups: Vec<EpisodeSetup>,
     babbled_g: Vec<f64>,
-    /// The plant's end-effector while babbling, per data set (as `babbled_g`).
-    babbled_ee: Vec<Vec<[f64; 3]>>,
+    /// Where the plant's end-effector went while babbling, per data set (as `babbled_g`;
+    /// `None` where none of it was recorded), in [`REACH_VOXEL_M`] voxels.
+    babbled_spaces: Vec<Option<TaskSpace>>,
     fits: Vec<FitResult>,
     curve: Vec<(f64, f64)>,
 }
@@ -77,6 +78,7 @@ impl Study {
         let (mut truth, mut learned): (Option<Points>, Option<Points>) = (None, None);
         let mut running: Option<Running> = None;
         let mut babbling = false;
+        let mut babbled_ee: Vec<Vec<[f64; 3]>> = Vec::new();
         // The study publishes an episode's setup at the tick of the observation it acts on:
         // that observation ends the episode before (its last scored sample) and is not part
         // of the next one, so it comes first.
@@ -93,7 +95,7 @@ impl Study {
                     match Phase::from_u64(s.phase) {
                         Some(Phase::Babble) => {
                             study.babbled_g.push(s.payload_g);
-                            study.babbled_ee.push(Vec::new());
+                            babbled_ee.push(Vec::new());
                         }
                         Some(Phase::Run) => {
                             running = Shape::from_u32(s.shape).map(|shape| Running {
@@ -109,7 +111,7 @@ impl Study {
                 }
                 "/plant/truth" => {
                     truth = decode(m, "soft_arm.Points").or(truth);
-                    if babbling && let (Some(p), Some(set)) = (truth, study.babbled_ee.last_mut()) {
+                    if babbling && let (Some(p), Some(set)) = (truth, babbled_ee.last_mut()) {
                         set.push(p.ee);
                     }
                 }
@@ -153,6 +155,10 @@ impl Study {
             }
         }
         study.close(running.take());
+        study.babbled_spaces = babbled_ee
+            .iter()
+            .map(|ee| (!ee.is_empty()).then(|| TaskSpace::from_points(ee, REACH_VOXEL_M)))
+            .collect();
         study
     }
 
@@ -290,13 +296,12 @@ impl Study {
     /// [`REACH_VOXEL_M`] voxels and their neighbours: within about 1–2 cm of where it went),
     /// %; `None` without babbling recorded.
     fn reachable_percent(&self, set: &SetResult) -> Option<f64> {
-        let nearest = (0..self.babbled_g.len())
-            .filter(|&k| !self.babbled_ee[k].is_empty())
-            .min_by(|&a, &b| {
-                let d = |k: usize| (self.babbled_g[k] - set.payload_g).abs();
-                d(a).total_cmp(&d(b))
-            })?;
-        let space = TaskSpace::from_points(&self.babbled_ee[nearest], REACH_VOXEL_M);
+        let (_, space) = self
+            .babbled_g
+            .iter()
+            .zip(&self.babbled_spaces)
+            .filter_map(|(g, space)| Some(((g - set.payload_g).abs(), space.as_ref()?)))
+            .min_by(|a, b| a.0.total_cmp(&b.0))?;
         let (mut inside, mut n) = (0usize, 0usize);
         for e in &set.episodes {
             for (p, d) in e.path.iter().zip(&e.errors) {
