@@ -9,6 +9,8 @@
 //!   learned from motor babbling, a TRPO policy trained inside the learned model).
 //! - [`bimanual`]: two UR5 arms on a torso doing peg-in-hole (Newton–Euler dynamics, rapier
 //!   contacts, operational-space control), implicit behavioural cloning with energy models.
+//! - [`ground_robot`]: a car-like robot in a maze with a 2-D LIDAR, a ConvNet → LSTM steering
+//!   policy cloned from a human-like driver, against five classical learners.
 //! - [`fastmath`]: the fast `exp` the networks' activations share.
 //! - [`nn`]: the learning library the systems share: layers (MLP, GRU, LSTM) with
 //!   allocation-free inference and candle training, one weights-file type, the training glue.
@@ -21,6 +23,7 @@ pub mod bimanual;
 pub mod continuum;
 pub mod demo;
 pub mod fastmath;
+pub mod ground_robot;
 pub mod h2arm;
 pub mod nn;
 #[cfg(test)]
@@ -43,5 +46,6 @@ pub fn registry() -> Registry {
     continuum::register(&mut r);
     soft_arm::register(&mut r);
     bimanual::register(&mut r);
+    ground_robot::register(&mut r);
     r
 }
