@@ -24,7 +24,7 @@
 
 use std::collections::HashMap;
 
-use candle_core::{DType, Device, Tensor};
+use candle_core::{DType, Tensor};
 
 use super::ShapeError;
 use super::kernels::{self, PaddedMatrix, simd_dispatch};
@@ -304,18 +304,36 @@ impl LstmNet {
     /// The head's output after every step of `xs` `[batch, steps, input]` from zero state:
     /// `[batch, steps, output]`.
     pub fn forward(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
+        Ok(self.forward_from(xs, None)?.0)
+    }
+
+    /// The head's output after every step of `xs` `[batch, steps, input]`, starting from
+    /// `state` (zero where `None`), and the state after the last step: truncated
+    /// backpropagation through time carries it, detached, from one window to the next, so a
+    /// network trained on windows runs one step per observation on the realtime path.
+    pub fn forward_from(
+        &self,
+        xs: &Tensor,
+        state: Option<&LstmState>,
+    ) -> candle_core::Result<(Tensor, LstmState)> {
         let (batch, steps, _) = xs.dims3()?;
         let h_dim = self.spec.hidden;
         let mut inputs: Vec<Tensor> = (0..steps)
             .map(|t| xs.narrow(1, t, 1)?.squeeze(1))
             .collect::<candle_core::Result<_>>()?;
+        let mut last = Vec::with_capacity(self.spec.layers);
         for k in 0..self.spec.layers {
             let w_ih = self.store.get(&format!("lstm.weight_ih_l{k}"))?.t()?;
             let w_hh = self.store.get(&format!("lstm.weight_hh_l{k}"))?.t()?;
             let b_ih = self.store.get(&format!("lstm.bias_ih_l{k}"))?;
             let b_hh = self.store.get(&format!("lstm.bias_hh_l{k}"))?;
-            let mut h = Tensor::zeros((batch, h_dim), DType::F32, &Device::Cpu)?;
-            let mut c = h.clone();
+            let (mut h, mut c) = match state.and_then(|s| s.layers.get(k)) {
+                Some((h, c)) => (h.clone(), c.clone()),
+                None => {
+                    let z = Tensor::zeros((batch, h_dim), DType::F32, xs.device())?;
+                    (z.clone(), z)
+                }
+            };
             let mut outputs = Vec::with_capacity(steps);
             for x in &inputs {
                 let g = (x.matmul(&w_ih)?.broadcast_add(b_ih)? + h.matmul(&w_hh)?)?
@@ -328,11 +346,34 @@ impl LstmNet {
                 h = (o * c.tanh()?)?;
                 outputs.push(h.clone());
             }
+            last.push((h, c));
             inputs = outputs;
         }
         let hs = Tensor::stack(&inputs, 1)?;
-        hs.broadcast_matmul(&self.store.get("head.weight")?.t()?)?
-            .broadcast_add(self.store.get("head.bias")?)
+        let out = hs
+            .broadcast_matmul(&self.store.get("head.weight")?.t()?)?
+            .broadcast_add(self.store.get("head.bias")?)?;
+        Ok((out, LstmState { layers: last }))
+    }
+}
+
+/// The recurrent state of an [`LstmNet`] batch: `(h, c)` per layer, each `[batch, hidden]`.
+#[derive(Clone, Debug)]
+pub struct LstmState {
+    /// `(h, c)` per layer, bottom first.
+    pub layers: Vec<(Tensor, Tensor)>,
+}
+
+impl LstmState {
+    /// The same values cut from the graph, so the next window's gradient stops here.
+    pub fn detach(&self) -> Self {
+        Self {
+            layers: self
+                .layers
+                .iter()
+                .map(|(h, c)| (h.detach(), c.detach()))
+                .collect(),
+        }
     }
 }
 
@@ -629,5 +670,48 @@ mod tests {
                 assert_close(&out, &want[i..i + 1], &format!("sequence {b}, step {t}"));
             }
         }
+    }
+
+    #[test]
+    fn carried_state_makes_two_windows_one_sequence() {
+        use rand::SeedableRng;
+        let spec = LstmSpec {
+            input: 3,
+            hidden: 7,
+            layers: 2,
+            output: 2,
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let net = LstmNet::new(&spec, &mut rng).expect("net");
+        let (batch, steps) = (2, 9);
+        let xs = inputs(batch * steps, 3, 5);
+        let x = Tensor::from_slice(&xs, (batch, steps, 3), &Device::Cpu).expect("x");
+        let whole = net.forward(&x).expect("whole");
+        let (first, state) = net
+            .forward_from(&x.narrow(1, 0, 4).expect("head"), None)
+            .expect("first window");
+        let (second, _) = net
+            .forward_from(&x.narrow(1, 4, 5).expect("tail"), Some(&state.detach()))
+            .expect("second window");
+        let joined = Tensor::cat(&[first, second], 1)
+            .and_then(|t| t.flatten_all()?.to_vec1::<f32>())
+            .expect("joined");
+        let whole = whole
+            .flatten_all()
+            .and_then(|t| t.to_vec1::<f32>())
+            .expect("whole");
+        assert_close(&joined, &whole, "two windows with the state carried");
+        // Without the state the second window starts afresh and differs.
+        let (fresh, _) = net
+            .forward_from(&x.narrow(1, 4, 5).expect("tail"), None)
+            .expect("fresh");
+        let fresh = fresh
+            .flatten_all()
+            .and_then(|t| t.to_vec1::<f32>())
+            .expect("fresh");
+        let tail: Vec<f32> = (0..batch)
+            .flat_map(|b| whole[(b * steps + 4) * 2..(b * steps + steps) * 2].to_vec())
+            .collect();
+        assert!(fresh.iter().zip(&tail).any(|(a, b)| (a - b).abs() > 1e-4));
     }
 }

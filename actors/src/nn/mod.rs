@@ -56,7 +56,7 @@ pub mod weights;
 pub use conv::{ConvInference, ConvNet, ConvSpec};
 pub use gru::{GruInference, GruNet, GruSpec, Real};
 pub use kernels::Activation;
-pub use lstm::{LstmInference, LstmNet, LstmSpec};
+pub use lstm::{LstmInference, LstmNet, LstmSpec, LstmState};
 pub use mlp::{Mlp, MlpInference, MlpNet, MlpSpec};
 pub use reference::{CandleGruStack, CandleLstm, CandleMlp};
 pub use tensors::{TensorError, TensorFile};
