@@ -1,0 +1,137 @@
+//! The ground robot end to end, in deterministic mode: the quick study records the driver on
+//! both tracks, trains and scores the eight methods per track, hot-swaps each track's
+//! ConvNet → LSTM into the realtime policy, drives a lap with it, prints both tables, and
+//! repeats its digest bit for bit.
+
+use std::sync::{Arc, OnceLock};
+
+use actors::ground_robot::msgs::{
+    CarState, Demo, METHODS, Phase, PolicyStatus, RunSetup, TrainResult,
+};
+use actors::ground_robot::steering::{CLASSES, NetParams, SteeringPolicy};
+use runtime_core::exec::{RunReport, StopReason};
+use system_tests::Probe;
+
+const QUICK: &str = "topology/ground_robot_quick.yaml";
+
+fn run() -> (RunReport, Arc<Probe>) {
+    system_tests::run_probed(QUICK, 20_000)
+}
+
+fn first() -> &'static (RunReport, Arc<Probe>) {
+    static RUN: OnceLock<(RunReport, Arc<Probe>)> = OnceLock::new();
+    RUN.get_or_init(run)
+}
+
+fn quick_net() -> NetParams {
+    NetParams {
+        channels: vec![4, 8],
+        features: 16,
+        hidden: 16,
+        ..NetParams::default()
+    }
+}
+
+#[test]
+fn the_quick_study_scores_eight_methods_per_track_drives_laps_and_repeats_its_digest() {
+    let (report, probe) = first();
+    assert_eq!(report.stop, StopReason::Requested, "the study ends itself");
+
+    // The driver drove two drives per track, each recorded, without hitting a wall.
+    let setups = probe.messages::<RunSetup>("study", "setup");
+    let drives: Vec<&RunSetup> = setups
+        .iter()
+        .filter(|s| Phase::from_u64(s.phase) == Some(Phase::Drive))
+        .collect();
+    assert_eq!(drives.len(), 4);
+    let demos = probe.messages::<Demo>("driver", "demos");
+    for d in &drives {
+        let n = demos
+            .iter()
+            .filter(|m| u64::from(m.track) == d.track && u64::from(m.run) == d.run)
+            .count();
+        assert!(n > 200, "track {} drive {}: {n} scans", d.track, d.run);
+    }
+    assert!(demos.iter().all(|d| (d.class as usize) < CLASSES && d.beams == 1081));
+    let states = probe.messages::<CarState>("plant", "state");
+    assert!(states.iter().all(|s| s.refused == 0));
+
+    // Eight scored methods per track, each above chance on its own training set.
+    let results = probe.messages::<TrainResult>("trainer", "results");
+    assert_eq!(results.len(), 2 * METHODS.len(), "{results:?}");
+    for r in &results {
+        assert_eq!(r.ok, 1, "{} on track {}", METHODS[r.method as usize], r.track);
+        assert!(
+            r.train[0] > 1.0 / CLASSES as f64,
+            "{} on track {}: {:?}",
+            METHODS[r.method as usize],
+            r.track,
+            r.train
+        );
+        assert!(r.test[1].is_finite() && r.scans[1] > 0);
+    }
+    // Both policies were swapped in and drove a lap test each.
+    let status = probe.messages::<PolicyStatus>("policy", "status");
+    let last = status.last().expect("policy status");
+    assert_eq!((last.version, last.refused, last.refused_scans), (2, 0, 0));
+    let laps = setups
+        .iter()
+        .filter(|s| Phase::from_u64(s.phase) == Some(Phase::Laps))
+        .count();
+    assert_eq!(laps, 2);
+    assert!(last.decisions > 100, "{last:?}");
+
+    // Bit-for-bit repeatable, training included.
+    let (again, _) = run();
+    assert_eq!(report.digest, again.digest);
+    assert_eq!(report.messages, again.messages);
+}
+
+#[test]
+fn published_policies_steer_and_refuse_bad_scans() {
+    let (_, probe) = first();
+    let files: Vec<Vec<u8>> = probe
+        .all()
+        .into_iter()
+        .filter(|r| r.actor == "trainer" && r.port == "policy")
+        .map(|r| r.bytes[12..].to_vec())
+        .collect();
+    assert_eq!(files.len(), 2);
+    let demos = probe.messages::<Demo>("driver", "demos");
+    let scan = actors::ground_robot::msgs::ranges(&demos[0].ranges, 1081).to_vec();
+    for f in &files {
+        let mut p = SteeringPolicy::from_file(f, 1081, &quick_net(), 10.0).expect("loads");
+        assert!(p.decide(&scan).expect("decides") < CLASSES);
+        let e = p.decide(&scan[..1000]).expect_err("short scan");
+        assert!(e.to_string().contains("1000 beams"), "{e}");
+        let mut nan = scan.clone();
+        nan[7] = f32::NAN;
+        let e = p.decide(&nan).expect_err("NaN");
+        assert!(e.to_string().contains("beam 7"), "{e}");
+        // Another network's sizes: refused.
+        let other = NetParams {
+            hidden: 8,
+            ..quick_net()
+        };
+        assert!(SteeringPolicy::from_file(f, 1081, &other, 10.0).is_err());
+    }
+}
+
+#[test]
+fn bad_parameters_are_refused_with_the_field_named() {
+    let quick = std::fs::read_to_string(system_tests::root().join(QUICK)).expect("quick");
+    for (from, to, field) in [
+        ("train_runs: 1,", "train_runs: 0,", "train_runs"),
+        ("epochs: 3,", "epochs: 0,", "train"),
+        ("lidar: &lidar {}", "lidar: &lidar { beams: 5000 }", "lidar"),
+        ("car: &car {}", "car: &car { wheelbase_m: -1 }", "car"),
+        ("features: 16,", "features: 0,", "net"),
+    ] {
+        assert!(quick.contains(from), "{from}");
+        let text = quick.replacen(from, to, 1);
+        let e = system_tests::load_str(&text)
+            .expect_err("refused")
+            .to_string();
+        assert!(e.contains(field), "{field}: {e}");
+    }
+}
