@@ -7,6 +7,9 @@
 
 use runtime_core::Registry;
 
+pub mod driver;
+pub mod world;
+
 /// Registers the ground robot's kinds.
 pub fn register(_r: &mut Registry) {}
 
