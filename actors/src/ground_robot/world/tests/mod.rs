@@ -422,6 +422,16 @@ fn the_lap_counter_counts_whole_loops_and_not_reversing() {
         }
     }
     assert_eq!(laps.laps(), 0);
+    // After a lap, back over the line and forward again: still one.
+    let mut laps = LapCounter::new(&track);
+    let mut reported = 0;
+    let path = (0..=490).map(|i| 0.1 * i as f64);
+    let back = (0..40).map(|i| 49.0 - 0.1 * i as f64);
+    let forth = (0..40).map(|i| 45.0 + 0.1 * i as f64);
+    for s in path.chain(back).chain(forth) {
+        reported += laps.update(&track, at(s)) as u32;
+    }
+    assert_eq!((laps.laps(), reported), (1, 1));
     // A lap driven backwards does not count; nor does a teleport across half the lap.
     let mut laps = LapCounter::new(&track);
     let mut s = 0.0;
