@@ -9,6 +9,9 @@ pub mod steering;
 
 use runtime_core::Registry;
 
+pub mod driver;
+pub mod world;
+
 /// Registers the ground robot's kinds.
 pub fn register(_r: &mut Registry) {}
 
