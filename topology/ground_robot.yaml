@@ -20,7 +20,7 @@ record:
 
 actors:
   plant:  { kind: ground_robot.plant, rate_hz: 100, params: { car: &car {} } }
-  lidar:  { kind: ground_robot.lidar, rate_hz: 40, offset_ms: 2, params: { lidar: &lidar {} } }
+  lidar:  { kind: ground_robot.lidar, rate_hz: 40, offset_ms: 2, params: { lidar: &lidar {}, car: *car } }
   driver: { kind: ground_robot.driver, rate_hz: 40, offset_ms: 4, params: { car: *car } }
   policy:
     kind: ground_robot.policy

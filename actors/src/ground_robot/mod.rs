@@ -5,15 +5,42 @@
 // Index loops read as the small vector algebra they implement.
 #![allow(clippy::needless_range_loop)]
 
+pub mod baselines;
+pub mod driver;
+pub mod msgs;
+pub mod policy;
+pub mod rig;
 pub mod steering;
+pub mod study;
+pub mod trainer;
+pub mod world;
+
+#[cfg(test)]
+mod tests;
 
 use runtime_core::Registry;
 
-pub mod driver;
-pub mod world;
-
 /// Registers the ground robot's kinds.
-pub fn register(_r: &mut Registry) {}
+pub fn register(r: &mut Registry) {
+    r.register::<rig::PlantActor>(
+        "ground_robot.plant",
+        "car-like robot (kinematic bicycle, steering servo, speed controller) on a maze track",
+    )
+    .register::<rig::LidarActor>("ground_robot.lidar", "2-D scanning LIDAR (270°, 1081 beams) cast against the walls")
+    .register::<rig::DriverActor>(
+        "ground_robot.driver",
+        "human-like driver: reaction delay, joystick levels, commits at forks; records demonstrations",
+    )
+    .register::<policy::PolicyActor>(
+        "ground_robot.policy",
+        "ConvNet → LSTM steering policy, one step per scan, realtime, hot-swapped",
+    )
+    .register::<trainer::Trainer>(
+        "ground_robot.trainer",
+        "records demonstrations, trains the three networks and five classical learners, async",
+    )
+    .register::<study::Study>("ground_robot.study", "runs the paper's experiment and prints both tables");
+}
 
 /// The random generator every function here takes.
 pub type Rng = rand_chacha::ChaCha8Rng;

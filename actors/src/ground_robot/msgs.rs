@@ -5,14 +5,15 @@
 use runtime_core::Header;
 
 /// Ranges a scan message holds (the LIDAR's 1081 beams fit).
-pub const SCAN_CAPACITY: usize = SCAN_ROWS * SCAN_COLS;
-/// Rows of the scan array (serde's arrays stop at 32 entries, so a scan is 34 × 32).
-pub const SCAN_ROWS: usize = 34;
+pub const SCAN_CAPACITY: usize = 2 * SCAN_ROWS * SCAN_COLS;
+/// Rows of each half of the scan array (serde's arrays stop at 32 entries, so a scan is two
+/// halves of 17 rows of 32).
+pub const SCAN_ROWS: usize = 17;
 /// Ranges per row.
 pub const SCAN_COLS: usize = 32;
 
 /// The ranges of a scan, m, as the message holds them.
-pub type Ranges = [[f32; SCAN_COLS]; SCAN_ROWS];
+pub type Ranges = [[[f32; SCAN_COLS]; SCAN_ROWS]; 2];
 
 /// The first `n` ranges of `r` (all of them where `n` is larger).
 pub fn ranges(r: &Ranges, n: usize) -> &[f32] {
@@ -22,7 +23,7 @@ pub fn ranges(r: &Ranges, n: usize) -> &[f32] {
 
 /// `values` (at most [`SCAN_CAPACITY`]) as a message's ranges, the rest zero.
 pub fn to_ranges(values: &[f32]) -> Ranges {
-    let mut r = [[0.0; SCAN_COLS]; SCAN_ROWS];
+    let mut r = [[[0.0; SCAN_COLS]; SCAN_ROWS]; 2];
     let flat: &mut [f32] = bytemuck::cast_slice_mut(r.as_mut_slice());
     let n = values.len().min(SCAN_CAPACITY);
     flat[..n].copy_from_slice(&values[..n]);

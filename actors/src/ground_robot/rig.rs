@@ -32,7 +32,7 @@ use super::{Rng, gaussian, seeded};
 #[derive(Clone, Copy, Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct StartSpread {
-    /// Along the centreline, m (uniform in ±).
+    /// Along the centreline past the start line, m (uniform).
     pub along_m: f64,
     /// Across it, m (σ).
     pub lateral_m: f64,
@@ -54,7 +54,8 @@ impl Default for StartSpread {
 pub fn start_pose(track: &Track, spread: &StartSpread, seed: u64) -> Pose {
     let mut rng = seeded(seed ^ 0x5eed_57a7);
     let u = rand::RngExt::random::<f64>(&mut rng);
-    let s = (2.0 * u - 1.0) * spread.along_m;
+    // Forward of the start line only: it lies on a straight, just past a corner.
+    let s = u * spread.along_m;
     track.pose_at(
         s.rem_euclid(track.length()),
         spread.lateral_m * gaussian(&mut rng),
@@ -232,13 +233,19 @@ pub struct LidarActorParams {
     /// The scanner.
     #[serde(default)]
     pub lidar: LidarParams,
+    /// The car it is mounted on, over the front axle (the plant's, through a YAML anchor).
+    #[serde(default)]
+    pub car: CarParams,
 }
 
 impl Params for LidarActorParams {
     fn validate(&self) -> Result<(), ParamError> {
         self.lidar
             .validate()
-            .map_err(|e| ParamError::new("lidar", e.to_string()))
+            .map_err(|e| ParamError::new("lidar", e.to_string()))?;
+        self.car
+            .validate()
+            .map_err(|e| ParamError::new("car", e.to_string()))
     }
 }
 
@@ -248,6 +255,7 @@ pub struct LidarActor {
     state: Input<CarState>,
     scan: Output<Scan>,
     p: LidarParams,
+    car: CarParams,
     track: Track,
     rng: Rng,
     ranges: Vec<f32>,
@@ -276,6 +284,7 @@ impl Actor for LidarActor {
             scan: ports.output("scan")?,
             ranges: vec![0.0; p.lidar.beams],
             p: p.lidar,
+            car: p.car,
             track: track_of(None),
             rng: seeded(0),
             seq: 0,
@@ -292,7 +301,7 @@ impl Actor for LidarActor {
         else {
             return Ok(());
         };
-        let pose = car_of(&s).pose;
+        let pose = car_of(&s).lidar_pose(&self.car);
         lidar::scan(&self.p, self.track.walls(), pose, &mut self.rng, &mut self.ranges)
             .map_err(|e| ActorError::failed(format!("ground robot lidar: {e}")))?;
         self.seq += 1;
@@ -396,7 +405,7 @@ impl Actor for DriverActor {
         else {
             return Ok(());
         };
-        let t = ctx.now().since(runtime_core::Time::from_nanos(self.set_at)).as_secs_f64();
+        let t = ctx.now().since(runtime_core::Time(self.set_at)).as_secs_f64();
         let js = self.driver.command(t, &car_of(&s), &self.track);
         self.command.publish(Joystick {
             class: js.class as u64,

@@ -129,6 +129,19 @@ impl JobData {
     }
 }
 
+/// Why a job stopped.
+#[derive(Debug, thiserror::Error)]
+enum JobError {
+    #[error(transparent)]
+    Train(#[from] TrainError),
+    #[error("publishing: {0}")]
+    Publish(#[from] ActorError),
+    #[error("publishing the policy: {0}")]
+    Transport(#[from] runtime_core::transport::TransportError),
+    #[error("the proposed LSTM came before its ConvNet")]
+    Order,
+}
+
 enum Stage {
     Conv(Box<ConvTraining>),
     Proposed(Box<SeqTraining>),
@@ -269,14 +282,14 @@ impl Trainer {
     /// One step of the job; `true` when it is over.
     fn advance(&mut self, job: &mut Job, ctx: &mut Context) -> Result<bool, ActorError> {
         let t0 = Instant::now();
-        let outcome = self.step(job, ctx);
         let method = match job.stage {
             Stage::Conv(_) => 1,
             Stage::Proposed(_) => 0,
             Stage::Lstm(_) => 2,
-            Stage::Baseline(k) => 3 + k.saturating_sub(1),
+            Stage::Baseline(k) => 3 + k,
             Stage::Done => 7,
         };
+        let outcome = self.step(job, ctx);
         match job.times.iter_mut().find(|(m, _)| *m == method) {
             Some((_, t)) => *t += t0.elapsed(),
             None => job.times.push((method, t0.elapsed())),
@@ -293,7 +306,7 @@ impl Trainer {
         }
     }
 
-    fn step(&mut self, job: &mut Job, ctx: &mut Context) -> Result<bool, TrainError> {
+    fn step(&mut self, job: &mut Job, ctx: &mut Context) -> Result<bool, JobError> {
         let track = job.request.track + 1;
         let d = job.data.drives();
         let stage = std::mem::replace(&mut job.stage, Stage::Done);
@@ -306,13 +319,13 @@ impl Trainer {
                     Stage::Conv(t)
                 } else {
                     let w = t.finish()?;
-                    let mut c = ConvClassifier::new(&w, self.max_range)?;
+                    let mut c = ConvClassifier::new(&w, self.max_range).map_err(TrainError::from)?;
                     let s = (
                         Score::of(&predict_conv(&mut c, &d, &job.data.train)?, &truth(&d, &job.data.train)),
                         Score::of(&predict_conv(&mut c, &d, &job.data.test)?, &truth(&d, &job.data.test)),
-                        d.classes.len().min(job.data.train.iter().map(Range::len).sum()),
+                        d.split(self.p.train.validation).0.iter().map(Range::len).sum(),
                     );
-                    self.publish(job, 1, Some(s), 0).map_err(|_| TrainError::Empty)?;
+                    self.publish(job, 1, Some(s), 0)?;
                     let all = Drives { runs: &job.data.runs, ..d };
                     job.features = features(&mut c, &all)?;
                     job.conv = Some(w);
@@ -332,7 +345,7 @@ impl Trainer {
                     let lstm = t.finish()?;
                     let s = self.score_seq(&spec, &lstm, inputs, &job.data)?;
                     self.versions += 1;
-                    let conv = job.conv.as_ref().ok_or(TrainError::Empty)?;
+                    let conv = job.conv.as_ref().ok_or(JobError::Order)?;
                     let mut tensors = conv.tensors.clone();
                     steering::with_prefix(&mut tensors, "seq", lstm);
                     let file = Weights {
@@ -340,9 +353,10 @@ impl Trainer {
                         tensors,
                         version: self.versions,
                     }
-                    .to_safetensors()?;
-                    self.policy.publish(Blob::new(file)).map_err(|_| TrainError::Empty)?;
-                    self.publish(job, 0, Some(s), self.versions).map_err(|_| TrainError::Empty)?;
+                    .to_safetensors()
+                    .map_err(TrainError::from)?;
+                    self.policy.publish(Blob::new("safetensors", file))?;
+                    self.publish(job, 0, Some(s), self.versions)?;
                     let raw = Inputs { values: &job.data.scans, dim: job.data.beams };
                     Stage::Lstm(Box::new(SeqTraining::new(&d, raw, &self.p.net, &self.p.train, &mut job.rng)?))
                 }
@@ -358,7 +372,7 @@ impl Trainer {
                     let spec = *t.spec();
                     let lstm = t.finish()?;
                     let s = self.score_seq(&spec, &lstm, raw, &job.data)?;
-                    self.publish(job, 2, Some(s), 0).map_err(|_| TrainError::Empty)?;
+                    self.publish(job, 2, Some(s), 0)?;
                     Stage::Baseline(0)
                 }
             }
@@ -367,7 +381,7 @@ impl Trainer {
                 ctx.set_progress(&format!("track {track}: {}", method.label()));
                 self.busy = Duration::from_secs_f64(self.p.fit_ms * 1e-3);
                 let s = self.score_baseline(method, job);
-                self.publish(job, 3 + k, s, 0).map_err(|_| TrainError::Empty)?;
+                self.publish(job, 3 + k, s, 0)?;
                 Stage::Baseline(k + 1)
             }
             Stage::Baseline(_) | Stage::Done => Stage::Done,
@@ -453,7 +467,7 @@ impl Actor for Trainer {
         Ok(Self {
             demos: ports.input("demos")?,
             requests: ports.input("requests")?,
-            policy: ports.output("policy")?,
+            policy: ports.blob_output("policy")?,
             results: ports.output("results")?,
             p,
             drives: BTreeMap::new(),

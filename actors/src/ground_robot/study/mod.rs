@@ -164,7 +164,7 @@ impl Study {
     }
 
     /// The running episode's car state, if it is this episode's.
-    fn fresh_state(&self) -> Option<CarState> {
+    fn fresh_state(&mut self) -> Option<CarState> {
         self.state
             .latest()
             .copied()
