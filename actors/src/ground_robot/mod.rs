@@ -5,6 +5,8 @@
 // Index loops read as the small vector algebra they implement.
 #![allow(clippy::needless_range_loop)]
 
+pub mod baselines;
+
 use runtime_core::Registry;
 
 /// Registers the ground robot's kinds.
