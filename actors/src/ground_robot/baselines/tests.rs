@@ -341,3 +341,9 @@ fn params_parse_from_yaml_like_json_and_reject_unknown_fields() {
     assert_eq!(m, Method::GaussianProcess);
     assert_eq!(Method::AdaBoost.label(), "AdaBoost");
 }
+
+/// A fitted classifier can be shared with, or moved to, the study's worker threads.
+const _: fn() = || {
+    fn shareable<T: Send + Sync>() {}
+    shareable::<Classifier>();
+};
