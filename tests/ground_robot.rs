@@ -52,7 +52,11 @@ fn the_quick_study_scores_eight_methods_per_track_drives_laps_and_repeats_its_di
             .count();
         assert!(n > 200, "track {} drive {}: {n} scans", d.track, d.run);
     }
-    assert!(demos.iter().all(|d| (d.class as usize) < CLASSES && d.beams == 1081));
+    assert!(
+        demos
+            .iter()
+            .all(|d| (d.class as usize) < CLASSES && d.beams == 1081)
+    );
     let states = probe.messages::<CarState>("plant", "state");
     assert!(states.iter().all(|s| s.refused == 0));
 
@@ -61,7 +65,11 @@ fn the_quick_study_scores_eight_methods_per_track_drives_laps_and_repeats_its_di
     let results = probe.messages::<TrainResult>("trainer", "results");
     assert_eq!(results.len(), 2 * METHODS.len(), "{results:?}");
     for r in &results {
-        assert_eq!(r.ok, 1, "{} on track {}", METHODS[r.method as usize], r.track);
+        assert_eq!(
+            r.ok, 1,
+            "{} on track {}",
+            METHODS[r.method as usize], r.track
+        );
         assert!(
             r.method == 2 || r.train[0] > 1.0 / CLASSES as f64,
             "{} on track {}: {:?}",

@@ -145,10 +145,7 @@ impl Actor for PlantActor {
     }
 
     fn tick(&mut self, ctx: &mut Context) -> Result<(), ActorError> {
-        let phase = self
-            .setup
-            .latest()
-            .and_then(|s| Phase::from_u64(s.phase));
+        let phase = self.setup.latest().and_then(|s| Phase::from_u64(s.phase));
         let source = match phase {
             Some(Phase::Drive) => Some(&mut self.driver),
             Some(Phase::Laps) => Some(&mut self.policy),
@@ -157,13 +154,17 @@ impl Actor for PlantActor {
         let set_at = self.set_at;
         let cmd = source.and_then(|s| s.latest().copied().filter(|c| c.header.stamp_ns >= set_at));
         let (steer, speed) = match cmd {
-            Some(c) if (c.class as usize) < CLASSES && c.speed.is_finite() && c.speed >= 0.0 => {
-                (steer_of_class(c.class as usize, self.p.car.max_steer()), c.speed)
-            }
+            Some(c) if (c.class as usize) < CLASSES && c.speed.is_finite() && c.speed >= 0.0 => (
+                steer_of_class(c.class as usize, self.p.car.max_steer()),
+                c.speed,
+            ),
             Some(_) => {
                 self.refused += 1;
                 if self.refused.is_power_of_two() {
-                    tracing::warn!("ground robot plant: refused {} bad joystick commands", self.refused);
+                    tracing::warn!(
+                        "ground robot plant: refused {} bad joystick commands",
+                        self.refused
+                    );
                 }
                 (0.0, 0.0)
             }
@@ -302,8 +303,14 @@ impl Actor for LidarActor {
             return Ok(());
         };
         let pose = car_of(&s).lidar_pose(&self.car);
-        lidar::scan(&self.p, self.track.walls(), pose, &mut self.rng, &mut self.ranges)
-            .map_err(|e| ActorError::failed(format!("ground robot lidar: {e}")))?;
+        lidar::scan(
+            &self.p,
+            self.track.walls(),
+            pose,
+            &mut self.rng,
+            &mut self.ranges,
+        )
+        .map_err(|e| ActorError::failed(format!("ground robot lidar: {e}")))?;
         self.seq += 1;
         self.scan.publish(Scan {
             beams: self.ranges.len() as u32,
@@ -405,7 +412,10 @@ impl Actor for DriverActor {
         else {
             return Ok(());
         };
-        let t = ctx.now().since(runtime_core::Time(self.set_at)).as_secs_f64();
+        let t = ctx
+            .now()
+            .since(runtime_core::Time(self.set_at))
+            .as_secs_f64();
         let js = self.driver.command(t, &car_of(&s), &self.track);
         self.command.publish(Joystick {
             class: js.class as u64,

@@ -73,7 +73,9 @@ fn the_policy_steers_on_good_scans_and_stops_the_car_on_bad_ones() {
     .expect("params");
     let mut policy = PolicyActor::build(params, &mut ports).expect("build");
     let mut offers = t.blob_publisher(&key("trainer", "policy")).expect("pub");
-    let mut setup = t.publisher::<RunSetup>(&key("study", "setup")).expect("pub");
+    let mut setup = t
+        .publisher::<RunSetup>(&key("study", "setup"))
+        .expect("pub");
     let mut scans = t.publisher::<Scan>(&key("lidar", "scan")).expect("pub");
     let mut commands = t
         .subscriber::<Joystick>(&key("policy", "command"), InputMode::Queue(16), None)

@@ -261,7 +261,13 @@ impl Trainer {
         })
     }
 
-    fn publish(&mut self, job: &Job, method: usize, scores: Option<(Score, Score, usize)>, version: u64) -> Result<(), ActorError> {
+    fn publish(
+        &mut self,
+        job: &Job,
+        method: usize,
+        scores: Option<(Score, Score, usize)>,
+        version: u64,
+    ) -> Result<(), ActorError> {
         let r = &job.request;
         let (train, test, fitted) = scores.unwrap_or_default();
         self.results.publish(TrainResult {
@@ -314,30 +320,62 @@ impl Trainer {
             Stage::Conv(mut t) => {
                 let e = t.epoch(&d, &mut job.rng)?;
                 self.busy = Duration::from_secs_f64(self.p.epoch_ms * 1e-3);
-                ctx.set_progress(&format!("track {track}: ConvNet epoch {}, held-out loss {:.3}", e.epoch, e.held_out));
+                ctx.set_progress(&format!(
+                    "track {track}: ConvNet epoch {}, held-out loss {:.3}",
+                    e.epoch, e.held_out
+                ));
                 if !e.done {
                     Stage::Conv(t)
                 } else {
                     let w = t.finish()?;
-                    let mut c = ConvClassifier::new(&w, self.max_range).map_err(TrainError::from)?;
+                    let mut c =
+                        ConvClassifier::new(&w, self.max_range).map_err(TrainError::from)?;
                     let s = (
-                        Score::of(&predict_conv(&mut c, &d, &job.data.train)?, &truth(&d, &job.data.train)),
-                        Score::of(&predict_conv(&mut c, &d, &job.data.test)?, &truth(&d, &job.data.test)),
-                        d.split(self.p.train.validation).0.iter().map(Range::len).sum(),
+                        Score::of(
+                            &predict_conv(&mut c, &d, &job.data.train)?,
+                            &truth(&d, &job.data.train),
+                        ),
+                        Score::of(
+                            &predict_conv(&mut c, &d, &job.data.test)?,
+                            &truth(&d, &job.data.test),
+                        ),
+                        d.split(self.p.train.validation)
+                            .0
+                            .iter()
+                            .map(Range::len)
+                            .sum(),
                     );
                     self.publish(job, 1, Some(s), 0)?;
-                    let all = Drives { runs: &job.data.runs, ..d };
+                    let all = Drives {
+                        runs: &job.data.runs,
+                        ..d
+                    };
                     job.features = features(&mut c, &all)?;
                     job.conv = Some(w);
-                    let inputs = Inputs { values: &job.features, dim: self.p.net.features };
-                    Stage::Proposed(Box::new(SeqTraining::new(&d, inputs, &self.p.net, &self.p.train, &mut job.rng)?))
+                    let inputs = Inputs {
+                        values: &job.features,
+                        dim: self.p.net.features,
+                    };
+                    Stage::Proposed(Box::new(SeqTraining::new(
+                        &d,
+                        inputs,
+                        &self.p.net,
+                        &self.p.train,
+                        &mut job.rng,
+                    )?))
                 }
             }
             Stage::Proposed(mut t) => {
-                let inputs = Inputs { values: &job.features, dim: self.p.net.features };
+                let inputs = Inputs {
+                    values: &job.features,
+                    dim: self.p.net.features,
+                };
                 let e = t.epoch(&d, inputs, &mut job.rng)?;
                 self.busy = Duration::from_secs_f64(self.p.epoch_ms * 1e-3);
-                ctx.set_progress(&format!("track {track}: ConvNet → LSTM epoch {}, held-out loss {:.3}", e.epoch, e.held_out));
+                ctx.set_progress(&format!(
+                    "track {track}: ConvNet → LSTM epoch {}, held-out loss {:.3}",
+                    e.epoch, e.held_out
+                ));
                 if !e.done {
                     Stage::Proposed(t)
                 } else {
@@ -349,7 +387,10 @@ impl Trainer {
                     let mut tensors = conv.tensors.clone();
                     steering::with_prefix(&mut tensors, "seq", lstm);
                     let file = Weights {
-                        spec: PolicySpec { beams: job.data.beams, net: self.p.net.clone() },
+                        spec: PolicySpec {
+                            beams: job.data.beams,
+                            net: self.p.net.clone(),
+                        },
                         tensors,
                         version: self.versions,
                     }
@@ -357,15 +398,30 @@ impl Trainer {
                     .map_err(TrainError::from)?;
                     self.policy.publish(Blob::new("safetensors", file))?;
                     self.publish(job, 0, Some(s), self.versions)?;
-                    let raw = Inputs { values: &job.data.scans, dim: job.data.beams };
-                    Stage::Lstm(Box::new(SeqTraining::new(&d, raw, &self.p.net, &self.p.train, &mut job.rng)?))
+                    let raw = Inputs {
+                        values: &job.data.scans,
+                        dim: job.data.beams,
+                    };
+                    Stage::Lstm(Box::new(SeqTraining::new(
+                        &d,
+                        raw,
+                        &self.p.net,
+                        &self.p.train,
+                        &mut job.rng,
+                    )?))
                 }
             }
             Stage::Lstm(mut t) => {
-                let raw = Inputs { values: &job.data.scans, dim: job.data.beams };
+                let raw = Inputs {
+                    values: &job.data.scans,
+                    dim: job.data.beams,
+                };
                 let e = t.epoch(&d, raw, &mut job.rng)?;
                 self.busy = Duration::from_secs_f64(self.p.epoch_ms * 1e-3);
-                ctx.set_progress(&format!("track {track}: LSTM alone epoch {}, held-out loss {:.3}", e.epoch, e.held_out));
+                ctx.set_progress(&format!(
+                    "track {track}: LSTM alone epoch {}, held-out loss {:.3}",
+                    e.epoch, e.held_out
+                ));
                 if !e.done {
                     Stage::Lstm(t)
                 } else {
@@ -398,8 +454,14 @@ impl Trainer {
     ) -> Result<(Score, Score, usize), TrainError> {
         let mut engine = SeqClassifier::new(spec, lstm)?;
         let d = data.drives();
-        let train = Score::of(&predict_seq(&mut engine, inputs, &data.train)?, &truth(&d, &data.train));
-        let test = Score::of(&predict_seq(&mut engine, inputs, &data.test)?, &truth(&d, &data.test));
+        let train = Score::of(
+            &predict_seq(&mut engine, inputs, &data.train)?,
+            &truth(&d, &data.train),
+        );
+        let test = Score::of(
+            &predict_seq(&mut engine, inputs, &data.test)?,
+            &truth(&d, &data.test),
+        );
         Ok((train, test, train.n))
     }
 
@@ -416,17 +478,35 @@ impl Trainer {
         let (xtr, xte) = (take(&data.train), take(&data.test));
         let (ytr, yte) = (truth(&d, &data.train), truth(&d, &data.test));
         let dim = data.beams.div_ceil(self.p.decimate);
-        let train = Samples { x: &xtr, dim, y: &ytr, classes: CLASSES };
+        let train = Samples {
+            x: &xtr,
+            dim,
+            y: &ytr,
+            classes: CLASSES,
+        };
         let run = || -> Result<(Score, Score, usize), baselines::BaselineError> {
-            let c = baselines::fit(method, &self.p.baselines, &train, job.request.seed ^ (k_of(method) << 32))?;
+            let c = baselines::fit(
+                method,
+                &self.p.baselines,
+                &train,
+                job.request.seed ^ (k_of(method) << 32),
+            )?;
             let on_train = c.predict(&xtr, dim)?;
             let on_test = c.predict(&xte, dim)?;
-            Ok((Score::of(&on_train, &ytr), Score::of(&on_test, &yte), c.trained_on()))
+            Ok((
+                Score::of(&on_train, &ytr),
+                Score::of(&on_test, &yte),
+                c.trained_on(),
+            ))
         };
         match run() {
             Ok(s) => Some(s),
             Err(e) => {
-                tracing::error!("ground robot trainer: track {}: {}: {e}", job.request.track, method.label());
+                tracing::error!(
+                    "ground robot trainer: track {}: {}: {e}",
+                    job.request.track,
+                    method.label()
+                );
                 None
             }
         }
@@ -496,7 +576,14 @@ impl Actor for Trainer {
                     tracing::error!("ground robot trainer: track {}: {e}", r.track);
                     let job = Job {
                         request: r,
-                        data: JobData { scans: vec![], classes: vec![], runs: vec![], train: vec![], test: vec![], beams: 0 },
+                        data: JobData {
+                            scans: vec![],
+                            classes: vec![],
+                            runs: vec![],
+                            train: vec![],
+                            test: vec![],
+                            beams: 0,
+                        },
                         stage: Stage::Done,
                         rng: seeded(0),
                         conv: None,

@@ -53,8 +53,8 @@
 //! (ChaCha8 here, Xoshiro256++ for linfa-ensemble's rand-0.8 generator). Work is spread over
 //! threads only where each piece is independent (one binary machine or one GP per class, one
 //! block of rows to predict), and results are gathered in order, so the thread count never
-//! changes a prediction. One exception is documented in [`tree`]: linfa-trees resolves exact
-//! ties between class counts and between equal-impurity splits in `HashMap` order.
+//! changes a prediction. linfa-trees resolved exact ties between equal-impurity splits in
+//! `HashMap` order; the workspace builds a patched copy that does not (see [`tree`]).
 
 mod gp;
 mod knn;

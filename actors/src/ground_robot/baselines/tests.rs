@@ -123,23 +123,13 @@ fn the_same_seed_gives_the_same_predictions() {
     for method in Method::ALL {
         let a = fit(method, &params, &train.samples(), 11).expect("fit");
         let expected = a.predict(&test.x, DIM).expect("a");
-        // linfa-trees breaks exact split ties in std's per-map random `HashMap` order (see
-        // `tree`), which this problem's well-separated templates provoke: refit those methods
-        // several times and bound the disagreement (measured: at most 6 of 200 rows for
-        // AdaBoost over 30 refits, none for the tree). The others must agree exactly.
-        let (refits, tolerated) = match method {
-            Method::DecisionTree | Method::AdaBoost => (8, test.y.len() / 10),
-            _ => (1, 0),
-        };
-        for _ in 0..refits {
+        // Refit several times: the patched linfa-trees (vendor/linfa-trees) sums class
+        // frequencies in a fixed order, so even exact split ties resolve the same way and
+        // every method agrees exactly (unpatched, AdaBoost differed on up to 6 of 200 rows).
+        for _ in 0..4 {
             let b = fit(method, &params, &train.samples(), 11).expect("refit");
             let b = b.predict(&test.x, DIM).expect("b");
-            let differ = expected.iter().zip(&b).filter(|(x, y)| x != y).count();
-            assert!(
-                differ <= tolerated,
-                "{}: {differ} rows differ",
-                method.label()
-            );
+            assert_eq!(expected, b, "{}", method.label());
         }
     }
 }

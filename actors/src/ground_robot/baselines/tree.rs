@@ -13,10 +13,13 @@
 //! the same data disagreed (AdaBoost's bootstrap resamples, full of duplicate rows, tie often).
 //! Every tree here is therefore fitted through [`TieFree`], which gives row `i` of its data set
 //! the weight `1 + 0.01·uᵢ`, `uᵢ ∈ [0, 1)` a fixed hash of `i`: exact ties in class weight
-//! become measure-zero, and a split's Gini changes by under 1 %. What remains is a tie between
+//! become measure-zero, and a split's Gini changes by under 1 %. What remained was a tie between
 //! two features that cut a node into the same two sets (possible in small nodes of correlated
-//! beams): their Gini sums are added in map order and either may win by a rounding error, which
-//! moves only where a held-out row between the two thresholds goes. The tests refit and compare.
+//! beams): their Gini sums were added in map order and either could win by a rounding error,
+//! which moved where a held-out row between the two thresholds went. The workspace therefore
+//! builds a patched linfa-trees (`vendor/linfa-trees/PATCHED.md`) that sums in ascending order
+//! and breaks modal ties by a fixed hash: equal splits then score the same bits and the first
+//! feature wins, every run. The tests refit and compare exactly.
 
 use linfa::dataset::DatasetBase;
 use linfa::traits::{Fit, Predict};

@@ -104,7 +104,14 @@ pub struct Study {
 }
 
 impl Study {
-    fn begin(&mut self, ctx: &mut Context, phase: Phase, track: usize, run: usize, seed: u64) -> Result<(), ActorError> {
+    fn begin(
+        &mut self,
+        ctx: &mut Context,
+        phase: Phase,
+        track: usize,
+        run: usize,
+        seed: u64,
+    ) -> Result<(), ActorError> {
         self.episode += 1;
         self.setup.publish(RunSetup {
             episode: self.episode,
@@ -119,7 +126,12 @@ impl Study {
         Ok(())
     }
 
-    fn begin_drive(&mut self, ctx: &mut Context, track: usize, run: usize) -> Result<(), ActorError> {
+    fn begin_drive(
+        &mut self,
+        ctx: &mut Context,
+        track: usize,
+        run: usize,
+    ) -> Result<(), ActorError> {
         let runs = self.p.train_runs + self.p.test_runs;
         if run >= runs {
             return if track + 1 < TRACKS {
@@ -129,7 +141,11 @@ impl Study {
             };
         }
         self.stage = Stage::Drive { track, run };
-        ctx.set_progress(&format!("track {}: driver's drive {}/{runs}", track + 1, run + 1));
+        ctx.set_progress(&format!(
+            "track {}: driver's drive {}/{runs}",
+            track + 1,
+            run + 1
+        ));
         let seed = DRIVE_SEEDS + 100 * track as u64 + run as u64;
         self.begin(ctx, Phase::Drive, track, run, seed)
     }
@@ -139,7 +155,10 @@ impl Study {
             self.stage = Stage::Done;
             return self.begin(ctx, Phase::Done, 0, 0, 0);
         }
-        self.stage = Stage::Train { track, since: ctx.now() };
+        self.stage = Stage::Train {
+            track,
+            since: ctx.now(),
+        };
         ctx.set_progress(&format!("track {}: training eight methods", track + 1));
         self.begin(ctx, Phase::Train, track, 0, 0)?;
         self.requests.publish(TrainRequest {
@@ -153,12 +172,22 @@ impl Study {
         Ok(())
     }
 
-    fn begin_laps(&mut self, ctx: &mut Context, track: usize, test: usize) -> Result<(), ActorError> {
+    fn begin_laps(
+        &mut self,
+        ctx: &mut Context,
+        track: usize,
+        test: usize,
+    ) -> Result<(), ActorError> {
         if test >= self.p.lap_tests {
             return self.begin_train(ctx, track + 1);
         }
         self.stage = Stage::Laps { track, test };
-        ctx.set_progress(&format!("track {}: policy's lap test {}/{}", track + 1, test + 1, self.p.lap_tests));
+        ctx.set_progress(&format!(
+            "track {}: policy's lap test {}/{}",
+            track + 1,
+            test + 1,
+            self.p.lap_tests
+        ));
         let seed = LAP_SEEDS + 100 * track as u64 + test as u64;
         self.begin(ctx, Phase::Laps, track, test, seed)
     }
@@ -226,11 +255,17 @@ impl Actor for Study {
         let now = ctx.now();
         match self.stage {
             Stage::Drive { track, run } => {
-                let Some(s) = self.fresh_state() else { return Ok(()) };
+                let Some(s) = self.fresh_state() else {
+                    return Ok(());
+                };
                 if self.over(now, &s, self.p.laps_per_run) {
                     if s.collided == 1 {
                         self.drive_collisions += 1;
-                        tracing::warn!("track {}: the driver hit a wall on drive {}", track + 1, run + 1);
+                        tracing::warn!(
+                            "track {}: the driver hit a wall on drive {}",
+                            track + 1,
+                            run + 1
+                        );
                     }
                     self.begin_drive(ctx, track, run + 1)?;
                 }
@@ -244,16 +279,25 @@ impl Actor for Study {
                     if got[0].is_some_and(|r| r.ok == 1) {
                         self.begin_laps(ctx, track, 0)?;
                     } else {
-                        tracing::error!("track {}: no policy was trained; skipping its lap tests", track + 1);
+                        tracing::error!(
+                            "track {}: no policy was trained; skipping its lap tests",
+                            track + 1
+                        );
                         self.begin_train(ctx, track + 1)?;
                     }
                 } else if now.since(since).as_secs_f64() > self.p.training_timeout_s {
-                    tracing::error!("track {}: training did not finish in {} s; stopping", track + 1, self.p.training_timeout_s);
+                    tracing::error!(
+                        "track {}: training did not finish in {} s; stopping",
+                        track + 1,
+                        self.p.training_timeout_s
+                    );
                     self.begin_train(ctx, TRACKS)?;
                 }
             }
             Stage::Laps { track, test } => {
-                let Some(s) = self.fresh_state() else { return Ok(()) };
+                let Some(s) = self.fresh_state() else {
+                    return Ok(());
+                };
                 if self.over(now, &s, self.p.test_laps) {
                     let t = now.since(self.started).as_secs_f64();
                     self.laps[track].push(LapResult {
@@ -268,7 +312,10 @@ impl Actor for Study {
             Stage::Done => {
                 if !self.printed {
                     self.printed = true;
-                    println!("{}", tables::render(&self.p, &self.scores, &self.laps, self.drive_collisions));
+                    println!(
+                        "{}",
+                        tables::render(&self.p, &self.scores, &self.laps, self.drive_collisions)
+                    );
                     ctx.request_stop();
                 }
             }

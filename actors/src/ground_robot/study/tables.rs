@@ -51,14 +51,8 @@ fn measured(scores: &[Option<TrainResult>]) -> Vec<Option<[f64; 4]>> {
     scores
         .iter()
         .map(|r| {
-            r.filter(|r| r.ok == 1).map(|r| {
-                [
-                    100.0 * r.train[0],
-                    r.train[1],
-                    100.0 * r.test[0],
-                    r.test[1],
-                ]
-            })
+            r.filter(|r| r.ok == 1)
+                .map(|r| [100.0 * r.train[0], r.train[1], 100.0 * r.test[0], r.test[1]])
         })
         .collect()
 }
@@ -143,11 +137,7 @@ pub fn render(
     let mut s = String::new();
     for (set, sc) in scores.iter().enumerate() {
         let m = measured(sc);
-        let n = sc
-            .iter()
-            .flatten()
-            .next()
-            .map_or([0, 0], |r| r.scans);
+        let n = sc.iter().flatten().next().map_or([0, 0], |r| r.scans);
         let _ = writeln!(
             s,
             "\n== Data set {} (track {}): {} training scans ({} drives), {} test scans ({} drives)",
@@ -166,7 +156,15 @@ pub fn render(
         let _ = writeln!(
             s,
             "{:<18} | {:>9} {:>11} | {:>9} {:>11} || {:>9} {:>11} | {:>9} {:>11}",
-            "method", "accuracy", "RMSE", "accuracy", "RMSE", "accuracy", "RMSE", "accuracy", "RMSE"
+            "method",
+            "accuracy",
+            "RMSE",
+            "accuracy",
+            "RMSE",
+            "accuracy",
+            "RMSE",
+            "accuracy",
+            "RMSE"
         );
         for (k, name) in METHODS.iter().enumerate() {
             let paper = PAPER[set.min(1)][k];
@@ -204,7 +202,10 @@ pub fn render(
     );
     for (t, l) in laps.iter().enumerate() {
         let n = l.len();
-        let clean = l.iter().filter(|r| !r.collided && r.laps >= r.asked).count();
+        let clean = l
+            .iter()
+            .filter(|r| !r.collided && r.laps >= r.asked)
+            .count();
         let hits = l.iter().filter(|r| r.collided).count();
         let speed = if n == 0 {
             0.0
