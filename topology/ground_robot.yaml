@@ -33,12 +33,12 @@ actors:
     class: async
     rate_hz: 10
     offset_ms: 7
-    params: { net: *net }
+    params: { net: *net, train: { epochs: 20, seq_epochs: 20, patience: 4 } }
   study:
     kind: ground_robot.study
     rate_hz: 10
     offset_ms: 6
-    params: { train_runs: 4, test_runs: 2, laps_per_run: 2, lap_tests: 5, test_laps: 2 }
+    params: { train_runs: 4, test_runs: 2, laps_per_run: 1, lap_tests: 5, test_laps: 2 }
 
 connections:
   - plant.state -> lidar.state
