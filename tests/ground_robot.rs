@@ -3,6 +3,9 @@
 //! ConvNet → LSTM into the realtime policy, drives a lap with it, prints both tables, and
 //! repeats its digest bit for bit.
 
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, OnceLock};
 
 use actors::ground_robot::msgs::{
@@ -13,6 +16,40 @@ use runtime_core::exec::{RunReport, StopReason};
 use system_tests::Probe;
 
 const QUICK: &str = "topology/ground_robot_quick.yaml";
+
+/// Counts the allocations a thread makes while its `COUNTING` flag is set.
+struct Counting;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+// SAFETY: forwards to the system allocator; the counter is a relaxed atomic.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.with(Cell::get) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: the caller's contract.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: the caller's contract.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.with(Cell::get) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: the caller's contract.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: Counting = Counting;
 
 fn run() -> (RunReport, Arc<Probe>) {
     system_tests::run_probed(QUICK, 20_000)
@@ -124,6 +161,42 @@ fn published_policies_steer_and_refuse_bad_scans() {
         };
         assert!(SteeringPolicy::from_file(f, 1081, &other, 10.0).is_err());
     }
+}
+
+#[test]
+fn the_policy_decides_without_allocating() {
+    let (_, probe) = first();
+    let file = probe
+        .all()
+        .into_iter()
+        .find(|r| r.actor == "trainer" && r.port == "policy")
+        .expect("a policy file")
+        .bytes[12..]
+        .to_vec();
+    let demos = probe.messages::<Demo>("driver", "demos");
+    let mut p = SteeringPolicy::from_file(&file, 1081, &quick_net(), 10.0).expect("loads");
+    let scans: Vec<&[f32]> = demos
+        .iter()
+        .take(200)
+        .map(|d| actors::ground_robot::msgs::ranges(&d.ranges, 1081))
+        .collect();
+    let mut bad = scans[0].to_vec();
+    bad[3] = f32::NAN;
+    p.decide(scans[0]).expect("warm");
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    COUNTING.with(|c| c.set(true));
+    let mut classes = 0;
+    for s in &scans {
+        classes += p.decide(s).expect("decides");
+    }
+    let refused = p.decide(&bad).is_err() && p.decide(&scans[0][..900]).is_err();
+    COUNTING.with(|c| c.set(false));
+    assert!(refused && classes > 0);
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::Relaxed) - before,
+        0,
+        "allocations in 200 decisions and two refusals"
+    );
 }
 
 #[test]

@@ -259,7 +259,7 @@ impl ConvClassifier {
             let take = |part: &str| {
                 head.get(&format!("net.{}.{part}", 2 * k))
                     .cloned()
-                    .ok_or_else(|| WeightsError::Spec("the ConvNet's dense layers are missing"))
+                    .ok_or(WeightsError::Spec("the ConvNet's dense layers are missing"))
             };
             let tensors = HashMap::from([
                 ("net.0.weight".to_owned(), take("weight")?),

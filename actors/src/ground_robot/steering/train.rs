@@ -138,7 +138,7 @@ impl TrainParams {
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return Err("learning_rate must be positive");
         }
-        if !(0.0..0.9).contains(&self.validation) || !(self.clip >= 0.0) {
+        if !(0.0..0.9).contains(&self.validation) || self.clip.is_nan() || self.clip < 0.0 {
             return Err("validation in [0, 0.9), clip ≥ 0");
         }
         Ok(())

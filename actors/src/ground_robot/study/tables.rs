@@ -85,25 +85,27 @@ pub fn claims(set: usize, m: &[Option<[f64; 4]>]) -> Vec<(String, Option<bool>)>
     const LSTM: usize = 2;
     const TREE: usize = 5;
     const GP: usize = 7;
-    let mut v = Vec::new();
-    v.push((
-        "ConvNet + LSTM has the best test accuracy".to_owned(),
-        best(m, 2, false).map(|k| k == PROPOSED),
-    ));
-    v.push((
-        "ConvNet + LSTM has the best test RMSE".to_owned(),
-        best(m, 3, true).map(|k| k == PROPOSED),
-    ));
-    v.push((
-        "the ConvNet alone matches it in training (within 3 points) but loses on test".to_owned(),
-        m[PROPOSED]
-            .zip(m[CONV])
-            .map(|(p, c)| (p[0] - c[0]).abs() <= 3.0 && c[2] < p[2]),
-    ));
-    v.push((
-        "the LSTM alone has the worst test RMSE".to_owned(),
-        best(m, 3, false).map(|k| k == LSTM),
-    ));
+    let mut v = vec![
+        (
+            "ConvNet + LSTM has the best test accuracy".to_owned(),
+            best(m, 2, false).map(|k| k == PROPOSED),
+        ),
+        (
+            "ConvNet + LSTM has the best test RMSE".to_owned(),
+            best(m, 3, true).map(|k| k == PROPOSED),
+        ),
+        (
+            "the ConvNet alone matches it in training (within 3 points) but loses on test"
+                .to_owned(),
+            m[PROPOSED]
+                .zip(m[CONV])
+                .map(|(p, c)| (p[0] - c[0]).abs() <= 3.0 && c[2] < p[2]),
+        ),
+        (
+            "the LSTM alone has the worst test RMSE".to_owned(),
+            best(m, 3, false).map(|k| k == LSTM),
+        ),
+    ];
     if set == 0 {
         v.push((
             "the LSTM alone has the worst test accuracy".to_owned(),
