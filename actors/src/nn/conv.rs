@@ -135,6 +135,8 @@ pub struct ConvInference {
     conv: Vec<f32>,
     /// One receptive field, `[in · kernel]`, gathered for the dot product.
     field: Vec<f32>,
+    /// [`ConvSpec::output`], computed once (the spec's own computation allocates).
+    output: usize,
 }
 
 impl ConvInference {
@@ -172,6 +174,7 @@ impl ConvInference {
             signals,
             conv: vec![0.0; widest_conv],
             field: vec![0.0; widest_field],
+            output: spec.output(),
         })
     }
 
@@ -190,9 +193,9 @@ impl ConvInference {
                 got: x.len(),
             });
         }
-        if out.len() != self.spec.output() {
+        if out.len() != self.output {
             return Err(ShapeError::Output {
-                expected: self.spec.output(),
+                expected: self.output,
                 got: out.len(),
             });
         }
