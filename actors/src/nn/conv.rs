@@ -131,7 +131,7 @@ pub struct ConvInference {
     layers: Vec<ConvLayer>,
     /// Each layer's output `[channels][length]`, the next one's input.
     signals: Vec<Vec<f32>>,
-    /// One output channel's convolution before pooling.
+    /// Every output channel's convolution before pooling, `[out][conv_len]`.
     conv: Vec<f32>,
     /// One receptive field, `[in · kernel]`, gathered for the dot product.
     field: Vec<f32>,
@@ -155,7 +155,7 @@ impl ConvInference {
             let bias = tensor(tensors, &format!("net.{}.bias", 3 * k), c_out)?.to_vec();
             let conv_len = (length_in - spec.kernel) / spec.stride + 1;
             let length_out = lengths[k];
-            widest_conv = widest_conv.max(conv_len);
+            widest_conv = widest_conv.max(c_out * conv_len);
             widest_field = widest_field.max(n);
             signals.push(vec![0.0; c_out * length_out]);
             layers.push(ConvLayer {
@@ -209,21 +209,27 @@ impl ConvInference {
             };
             let layer = &self.layers[k];
             let n = layer.channels_in * kernel;
+            let len = layer.conv_len;
             let output = &mut rest[0];
-            for (o, (w, b)) in layer.weights.chunks_exact(n).zip(&layer.bias).enumerate() {
-                for t in 0..layer.conv_len {
-                    for i in 0..layer.channels_in {
-                        let start = i * layer.length_in + t * stride;
-                        self.field[i * kernel..(i + 1) * kernel]
-                            .copy_from_slice(&input[start..start + kernel]);
-                    }
-                    self.conv[t] = act.apply(b + dot(w, &self.field[..n]));
+            // Each receptive field is gathered once and dotted with every output channel's
+            // kernel; `conv` holds all channels' convolutions `[out][t]` before pooling.
+            for t in 0..len {
+                for i in 0..layer.channels_in {
+                    let start = i * layer.length_in + t * stride;
+                    self.field[i * kernel..(i + 1) * kernel]
+                        .copy_from_slice(&input[start..start + kernel]);
                 }
+                for (o, (w, b)) in layer.weights.chunks_exact(n).zip(&layer.bias).enumerate() {
+                    self.conv[o * len + t] = act.apply(b + dot(w, &self.field[..n]));
+                }
+            }
+            for o in 0..layer.bias.len() {
+                let conv = &self.conv[o * len..(o + 1) * len];
                 for (p, slot) in output[o * layer.length_out..(o + 1) * layer.length_out]
                     .iter_mut()
                     .enumerate()
                 {
-                    *slot = self.conv[p * pool..(p + 1) * pool]
+                    *slot = conv[p * pool..(p + 1) * pool]
                         .iter()
                         .copied()
                         .fold(f32::NEG_INFINITY, f32::max);
