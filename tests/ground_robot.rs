@@ -3,9 +3,7 @@
 //! ConvNet → LSTM into the realtime policy, drives a lap with it, prints both tables, and
 //! repeats its digest bit for bit.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, OnceLock};
 
 use actors::ground_robot::msgs::{
@@ -17,39 +15,14 @@ use system_tests::Probe;
 
 const QUICK: &str = "topology/ground_robot_quick.yaml";
 
-/// Counts the allocations a thread makes while its `COUNTING` flag is set.
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
 thread_local! {
     static COUNTING: Cell<bool> = const { Cell::new(false) };
 }
 
-// SAFETY: forwards to the system allocator; the counter is a relaxed atomic.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: the caller's contract.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: the caller's contract.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: the caller's contract.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
+/// Counts the allocations a thread makes while its `COUNTING` flag is set.
 #[global_allocator]
-static ALLOCATOR: Counting = Counting;
+static ALLOCATOR: system_tests::CountingAllocator =
+    system_tests::CountingAllocator::new(|| COUNTING.with(Cell::get));
 
 fn run() -> (RunReport, Arc<Probe>) {
     system_tests::run_probed(QUICK, 20_000)
@@ -183,7 +156,7 @@ fn the_policy_decides_without_allocating() {
     let mut bad = scans[0].to_vec();
     bad[3] = f32::NAN;
     p.decide(scans[0]).expect("warm");
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = ALLOCATOR.count();
     COUNTING.with(|c| c.set(true));
     let mut classes = 0;
     for s in &scans {
@@ -193,7 +166,7 @@ fn the_policy_decides_without_allocating() {
     COUNTING.with(|c| c.set(false));
     assert!(refused && classes > 0);
     assert_eq!(
-        ALLOCATIONS.load(Ordering::Relaxed) - before,
+        ALLOCATOR.count() - before,
         0,
         "allocations in 200 decisions and two refusals"
     );

@@ -1,7 +1,9 @@
 //! Helpers shared by the workspace-level tests: paths, loading, a [`Probe`] that records what a
 //! run published, and small test-only actor kinds ([`test_registry`]).
 
+use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use runtime_core::message::Scalar;
@@ -12,6 +14,57 @@ use runtime_core::{
     Registry,
 };
 use serde::Deserialize;
+
+/// A global allocator that counts the allocations (and reallocations) a thread makes while
+/// `counting()` is true on it; a test binary installs one with `#[global_allocator]` and reads
+/// [`CountingAllocator::count`].
+pub struct CountingAllocator {
+    counting: fn() -> bool,
+    count: AtomicU64,
+}
+
+impl CountingAllocator {
+    /// An allocator counting while `counting()` holds.
+    pub const fn new(counting: fn() -> bool) -> Self {
+        Self {
+            counting,
+            count: AtomicU64::new(0),
+        }
+    }
+
+    /// Allocations counted so far.
+    pub fn count(&self) -> u64 {
+        self.count.load(Ordering::Relaxed)
+    }
+
+    /// Starts the count again from zero.
+    pub fn reset(&self) {
+        self.count.store(0, Ordering::Relaxed);
+    }
+}
+
+// SAFETY: forwards to the system allocator; the counter is a relaxed atomic and `counting`
+// must not allocate.
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if (self.counting)() {
+            self.count.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: the caller's contract.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: the caller's contract.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if (self.counting)() {
+            self.count.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: the caller's contract.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
 
 /// The workspace root.
 pub fn root() -> PathBuf {

@@ -4,8 +4,6 @@
 //! This binary counts allocations with its own global allocator: every allocation made on a
 //! thread while it is inside a realtime actor's tick (`in_realtime_tick`) is counted.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use runtime_core::exec::realtime::in_realtime_tick;
@@ -16,34 +14,9 @@ use runtime_core::{Actor, ActorError, BuildError, Context, PortSpec, Ports};
 use system_tests::{NoParams, Probe, load_str};
 
 /// Counts allocations inside realtime ticks.
-struct Counting;
-
-static IN_TICK_ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards to the system allocator; the counter is a relaxed atomic.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if in_realtime_tick() {
-            IN_TICK_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: the caller's contract.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: the caller's contract.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if in_realtime_tick() {
-            IN_TICK_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: the caller's contract.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static ALLOCATOR: Counting = Counting;
+static ALLOCATOR: system_tests::CountingAllocator =
+    system_tests::CountingAllocator::new(in_realtime_tick);
 
 /// A realtime actor that allocates in its tick: the counter must see it.
 struct Allocating;
@@ -88,7 +61,7 @@ connections:
 #[test]
 fn realtime_ticks_never_allocate_while_weights_are_swapped() {
     let t = load_str(POLICY).expect("valid topology");
-    IN_TICK_ALLOCATIONS.store(0, Ordering::Relaxed);
+    ALLOCATOR.reset();
     let report = wall::run(
         &t,
         &actors::registry(),
@@ -101,7 +74,7 @@ fn realtime_ticks_never_allocate_while_weights_are_swapped() {
         .find(|a| a.name == "policy")
         .expect("policy");
     assert_eq!(
-        IN_TICK_ALLOCATIONS.load(Ordering::Relaxed),
+        ALLOCATOR.count(),
         0,
         "allocations inside realtime ticks: {report}"
     );
@@ -129,7 +102,7 @@ fn realtime_ticks_never_allocate_while_weights_are_swapped() {
     )
     .expect("run");
     assert!(
-        IN_TICK_ALLOCATIONS.load(Ordering::Relaxed) >= 10,
+        ALLOCATOR.count() >= 10,
         "the counting allocator sees allocations in realtime ticks"
     );
 }
