@@ -7,8 +7,8 @@
 //! or another beam count than the first is refused and counted. Memory is bounded by
 //! `max_scans`.
 //!
-//! **Training**, one [`TrainRequest`] at a time, one epoch (or one classical learner) per
-//! tick, so a long job reports progress and stops on Ctrl-C between steps:
+//! **Training**, one [`TrainRequest`] at a time, `chunk` optimiser steps (or one classical
+//! learner) per tick, so a long job reports progress and stops on Ctrl-C between chunks:
 //! 1. the ConvNet on single scans; scored;
 //! 2. its feature layer, frozen, feeds the proposed LSTM; scored, and its policy file goes to
 //!    the policy actor;
@@ -20,8 +20,9 @@
 //! only scored. Every score is a [`TrainResult`] to the study. Wall times are logged and
 //! printed as a table per job, not sent.
 //!
-//! In deterministic mode a tick's duration is modelled as `epoch_ms` per epoch and `fit_ms`
-//! per classical learner.
+//! In deterministic mode a tick's duration is modelled as `batch_ms` per optimiser step and
+//! `fit_ms` per classical learner. A classical learner is one call into its crate and cannot be
+//! interrupted: the longest, the Gaussian process, takes up to about 40 s in the full study.
 
 use std::collections::BTreeMap;
 use std::ops::Range;
@@ -64,9 +65,13 @@ pub struct TrainerParams {
     /// Most scans kept, over all drives.
     #[serde(default = "default_max_scans")]
     pub max_scans: usize,
-    /// Modelled compute time of one epoch in deterministic runs, ms.
-    #[serde(default = "default_epoch_ms")]
-    pub epoch_ms: f64,
+    /// Optimiser steps (ConvNet batches, or LSTM batches of streams) per tick, so that a
+    /// tick, and a Ctrl-C, waits about a second at most.
+    #[serde(default = "default_chunk")]
+    pub chunk: usize,
+    /// Modelled compute time of one such step in deterministic runs, ms.
+    #[serde(default = "default_batch_ms")]
+    pub batch_ms: f64,
     /// Modelled compute time of one classical learner in deterministic runs, ms.
     #[serde(default = "default_fit_ms")]
     pub fit_ms: f64,
@@ -78,8 +83,11 @@ fn default_block() -> usize {
 fn default_max_scans() -> usize {
     100_000
 }
-fn default_epoch_ms() -> f64 {
-    2000.0
+fn default_chunk() -> usize {
+    8
+}
+fn default_batch_ms() -> f64 {
+    100.0
 }
 fn default_fit_ms() -> f64 {
     5000.0
@@ -93,10 +101,13 @@ impl Params for TrainerParams {
         self.baselines
             .validate()
             .map_err(|e| ParamError::new("baselines", e.to_string()))?;
-        if self.decimate == 0 || self.max_scans == 0 {
-            return Err(ParamError::new("decimate", "decimate and max_scans ≥ 1"));
+        if self.decimate == 0 || self.max_scans == 0 || self.chunk == 0 {
+            return Err(ParamError::new(
+                "decimate",
+                "decimate, max_scans and chunk ≥ 1",
+            ));
         }
-        ParamError::non_negative("epoch_ms", self.epoch_ms)?;
+        ParamError::non_negative("batch_ms", self.batch_ms)?;
         ParamError::non_negative("fit_ms", self.fit_ms)
     }
 }
@@ -318,8 +329,11 @@ impl Trainer {
         let stage = std::mem::replace(&mut job.stage, Stage::Done);
         job.stage = match stage {
             Stage::Conv(mut t) => {
-                let e = t.epoch(&d, &mut job.rng)?;
-                self.busy = Duration::from_secs_f64(self.p.epoch_ms * 1e-3);
+                self.busy = Duration::from_secs_f64(self.p.chunk as f64 * self.p.batch_ms * 1e-3);
+                let Some(e) = t.advance(&d, &mut job.rng, self.p.chunk)? else {
+                    job.stage = Stage::Conv(t);
+                    return Ok(false);
+                };
                 ctx.set_progress(&format!(
                     "track {track}: ConvNet epoch {}, held-out loss {:.3}",
                     e.epoch, e.held_out
@@ -370,8 +384,11 @@ impl Trainer {
                     values: &job.features,
                     dim: self.p.net.features,
                 };
-                let e = t.epoch(&d, inputs, &mut job.rng)?;
-                self.busy = Duration::from_secs_f64(self.p.epoch_ms * 1e-3);
+                self.busy = Duration::from_secs_f64(self.p.chunk as f64 * self.p.batch_ms * 1e-3);
+                let Some(e) = t.advance(&d, inputs, &mut job.rng, self.p.chunk)? else {
+                    job.stage = Stage::Proposed(t);
+                    return Ok(false);
+                };
                 ctx.set_progress(&format!(
                     "track {track}: ConvNet → LSTM epoch {}, held-out loss {:.3}",
                     e.epoch, e.held_out
@@ -416,8 +433,11 @@ impl Trainer {
                     values: &job.data.scans,
                     dim: job.data.beams,
                 };
-                let e = t.epoch(&d, raw, &mut job.rng)?;
-                self.busy = Duration::from_secs_f64(self.p.epoch_ms * 1e-3);
+                self.busy = Duration::from_secs_f64(self.p.chunk as f64 * self.p.batch_ms * 1e-3);
+                let Some(e) = t.advance(&d, raw, &mut job.rng, self.p.chunk)? else {
+                    job.stage = Stage::Lstm(t);
+                    return Ok(false);
+                };
                 ctx.set_progress(&format!(
                     "track {track}: LSTM alone epoch {}, held-out loss {:.3}",
                     e.epoch, e.held_out

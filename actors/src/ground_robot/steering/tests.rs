@@ -180,3 +180,56 @@ fn the_convnet_and_lstm_train_above_chance_and_the_policy_runs_what_was_trained(
     assert!(SteeringPolicy::from_file(&file, BEAMS, &other, 1.0).is_err());
     assert!(SteeringPolicy::from_file(&file[..file.len() / 2], BEAMS, &net, 1.0).is_err());
 }
+
+#[test]
+fn training_in_chunks_is_training_in_whole_epochs() {
+    let (scans, classes, runs) = drives(3, 80, 4);
+    let d = Drives {
+        scans: &scans,
+        beams: BEAMS,
+        classes: &classes,
+        runs: &runs,
+    };
+    let p = TrainParams {
+        epochs: 2,
+        seq_epochs: 2,
+        batch: 16,
+        streams: 2,
+        stream: 30,
+        window: 8,
+        ..TrainParams::default()
+    };
+    let net = small_net();
+    let (mut r1, mut r2) = (seeded(7), seeded(7));
+    let mut whole = ConvTraining::new(&d, &net, &p, &mut r1).expect("conv");
+    let mut chunked = ConvTraining::new(&d, &net, &p, &mut r2).expect("conv");
+    for _ in 0..2 {
+        let a = whole.epoch(&d, &mut r1).expect("epoch");
+        let b = loop {
+            if let Some(e) = chunked.advance(&d, &mut r2, 3).expect("chunk") {
+                break e;
+            }
+        };
+        assert_eq!(a, b);
+    }
+    let weights = whole.finish().expect("weights");
+    assert_eq!(weights, chunked.finish().expect("weights"));
+    let mut c = ConvClassifier::new(&weights, 1.0).expect("engine");
+    let feats = features(&mut c, &d).expect("features");
+    let inputs = Inputs {
+        values: &feats,
+        dim: net.features,
+    };
+    let mut whole = SeqTraining::new(&d, inputs, &net, &p, &mut r1).expect("lstm");
+    let mut chunked = SeqTraining::new(&d, inputs, &net, &p, &mut r2).expect("lstm");
+    for _ in 0..2 {
+        let a = whole.epoch(&d, inputs, &mut r1).expect("epoch");
+        let b = loop {
+            if let Some(e) = chunked.advance(&d, inputs, &mut r2, 1).expect("chunk") {
+                break e;
+            }
+        };
+        assert_eq!(a, b);
+    }
+    assert_eq!(whole.finish().expect("w"), chunked.finish().expect("w"));
+}

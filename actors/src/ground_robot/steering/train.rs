@@ -13,7 +13,7 @@
 //!   to the next, so the network learns to run one step per scan from a drive's start. Its
 //!   held-out loss streams the engine over each whole training run and scores the tail.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::ops::Range;
 
 use candle_core::{Device, Tensor, Var};
@@ -176,6 +176,10 @@ pub struct ConvTraining {
     vars: Vec<Var>,
     batches: Batches,
     batches_per_epoch: usize,
+    /// Batches of the running epoch still to do (0: none running).
+    left: usize,
+    /// Its summed training loss so far.
+    total: f64,
     held: Vec<usize>,
     stop: EarlyStopping<HashMap<String, Vec<f32>>>,
     epoch: usize,
@@ -211,6 +215,8 @@ impl ConvTraining {
             vars,
             batches: Batches::new(rows, p.batch),
             batches_per_epoch,
+            left: 0,
+            total: 0.0,
             held: all_rows(&held),
             stop: EarlyStopping::new(Some(p.patience)),
             epoch: 0,
@@ -233,20 +239,43 @@ impl ConvTraining {
         conv_snapshot(&self.conv, &self.head)
     }
 
-    /// One epoch, then the held-out loss.
+    /// One whole epoch, then the held-out loss.
     pub fn epoch(&mut self, d: &Drives, rng: &mut super::super::Rng) -> Result<Epoch, TrainError> {
-        let mut total = 0.0;
-        for _ in 0..self.batches_per_epoch {
+        loop {
+            if let Some(e) = self.advance(d, rng, usize::MAX)? {
+                return Ok(e);
+            }
+        }
+    }
+
+    /// At most `batches` optimiser steps of the running epoch (a new one if none runs); the
+    /// epoch's losses once it is complete. Steps in chunks train exactly as whole epochs do.
+    pub fn advance(
+        &mut self,
+        d: &Drives,
+        rng: &mut super::super::Rng,
+        batches: usize,
+    ) -> Result<Option<Epoch>, TrainError> {
+        if self.left == 0 {
+            self.left = self.batches_per_epoch;
+            self.total = 0.0;
+        }
+        let n = self.left.min(batches.max(1));
+        for _ in 0..n {
             let rows = self.batches.next(rng).to_vec();
             let loss = candle_nn::loss::cross_entropy(
                 &self.logits(d, &rows)?,
                 &labels(d.classes, rows.iter().copied())?,
             )?;
-            total += f64::from(loss.to_scalar::<f32>()?);
+            self.total += f64::from(loss.to_scalar::<f32>()?);
             step(&mut self.opt, &self.vars, &loss, self.p.clip)?;
         }
+        self.left -= n;
+        if self.left > 0 {
+            return Ok(None);
+        }
         self.epoch += 1;
-        let train_loss = total / self.batches_per_epoch as f64;
+        let train_loss = self.total / self.batches_per_epoch as f64;
         let held_out = if self.held.is_empty() {
             train_loss
         } else {
@@ -263,12 +292,12 @@ impl ConvTraining {
         let progress = self.stop.observe(held_out, self.epoch, || {
             conv_snapshot(&self.conv, &self.head)
         })?;
-        Ok(Epoch {
+        Ok(Some(Epoch {
             epoch: self.epoch,
             train_loss,
             held_out,
             done: progress == Progress::Stop || self.epoch >= self.p.epochs,
-        })
+        }))
     }
 
     /// The best held-out epoch's weights.
@@ -317,6 +346,11 @@ pub struct SeqTraining {
     streams: BTreeMap<usize, Vec<usize>>,
     /// Each run's fitted part and its held-out tail (start, split, end).
     runs: Vec<(usize, usize, usize)>,
+    /// The running epoch's batches still to do, (stream length, stream starts); `None`: no
+    /// epoch runs.
+    pending: Option<VecDeque<(usize, Vec<usize>)>>,
+    /// Its summed training loss and optimiser steps so far.
+    total: (f64, usize),
     stop: EarlyStopping<HashMap<String, Vec<f32>>>,
     epoch: usize,
     p: TrainParams,
@@ -367,6 +401,8 @@ impl SeqTraining {
             vars,
             streams,
             runs,
+            pending: None,
+            total: (0.0, 0),
             stop: EarlyStopping::new(Some(p.patience)),
             epoch: 0,
             p: p.clone(),
@@ -374,46 +410,77 @@ impl SeqTraining {
         })
     }
 
-    /// One epoch over every stream, then the held-out loss.
+    /// One whole epoch over every stream, then the held-out loss.
     pub fn epoch(
         &mut self,
         d: &Drives,
         inputs: Inputs,
         rng: &mut super::super::Rng,
     ) -> Result<Epoch, TrainError> {
-        let (mut total, mut count) = (0.0, 0usize);
-        let groups: Vec<(usize, Vec<usize>)> =
-            self.streams.iter().map(|(l, s)| (*l, s.clone())).collect();
-        for (len, mut starts) in groups {
-            shuffle(&mut starts, rng);
-            for batch in starts.chunks(self.p.streams) {
-                let b = batch.len();
-                let mut state = None;
-                let mut t = 0;
-                while t < len {
-                    let w = self.p.window.min(len - t);
-                    let mut x = Vec::with_capacity(b * w * inputs.dim);
-                    let mut rows = Vec::with_capacity(b * w);
-                    for &s in batch {
-                        for k in 0..w {
-                            x.extend_from_slice(inputs.row(s + t + k));
-                            rows.push(s + t + k);
-                        }
-                    }
-                    let x = Tensor::from_vec(x, (b, w, inputs.dim), &Device::Cpu)?;
-                    let (out, next) = self.lstm.forward_from(&x, state.as_ref())?;
-                    let loss = candle_nn::loss::cross_entropy(
-                        &out.reshape((b * w, CLASSES))?,
-                        &labels(d.classes, rows.into_iter())?,
-                    )?;
-                    total += f64::from(loss.to_scalar::<f32>()?);
-                    count += 1;
-                    step(&mut self.opt, &self.vars, &loss, self.p.clip)?;
-                    state = Some(next.detach());
-                    t += w;
-                }
+        loop {
+            if let Some(e) = self.advance(d, inputs, rng, usize::MAX)? {
+                return Ok(e);
             }
         }
+    }
+
+    /// At most `batches` batches of streams of the running epoch (a new one if none runs);
+    /// the epoch's losses once it is complete. Chunks train exactly as whole epochs do: the
+    /// epoch's shuffles are drawn at its start, in the same order.
+    pub fn advance(
+        &mut self,
+        d: &Drives,
+        inputs: Inputs,
+        rng: &mut super::super::Rng,
+        batches: usize,
+    ) -> Result<Option<Epoch>, TrainError> {
+        if self.pending.is_none() {
+            let mut pending = VecDeque::new();
+            for (len, starts) in &self.streams {
+                let mut starts = starts.clone();
+                shuffle(&mut starts, rng);
+                for batch in starts.chunks(self.p.streams) {
+                    pending.push_back((*len, batch.to_vec()));
+                }
+            }
+            self.pending = Some(pending);
+            self.total = (0.0, 0);
+        }
+        for _ in 0..batches.max(1) {
+            let Some((len, batch)) = self.pending.as_mut().and_then(VecDeque::pop_front) else {
+                break;
+            };
+            let b = batch.len();
+            let mut state = None;
+            let mut t = 0;
+            while t < len {
+                let w = self.p.window.min(len - t);
+                let mut x = Vec::with_capacity(b * w * inputs.dim);
+                let mut rows = Vec::with_capacity(b * w);
+                for &s in &batch {
+                    for k in 0..w {
+                        x.extend_from_slice(inputs.row(s + t + k));
+                        rows.push(s + t + k);
+                    }
+                }
+                let x = Tensor::from_vec(x, (b, w, inputs.dim), &Device::Cpu)?;
+                let (out, next) = self.lstm.forward_from(&x, state.as_ref())?;
+                let loss = candle_nn::loss::cross_entropy(
+                    &out.reshape((b * w, CLASSES))?,
+                    &labels(d.classes, rows.into_iter())?,
+                )?;
+                self.total.0 += f64::from(loss.to_scalar::<f32>()?);
+                self.total.1 += 1;
+                step(&mut self.opt, &self.vars, &loss, self.p.clip)?;
+                state = Some(next.detach());
+                t += w;
+            }
+        }
+        if self.pending.as_ref().is_some_and(|p| !p.is_empty()) {
+            return Ok(None);
+        }
+        self.pending = None;
+        let (total, count) = self.total;
         self.epoch += 1;
         let train_loss = total / count.max(1) as f64;
         let tensors = self.lstm.tensors()?;
@@ -421,12 +488,12 @@ impl SeqTraining {
         let progress = self
             .stop
             .observe(held_out, self.epoch, || Ok::<_, TrainError>(tensors))?;
-        Ok(Epoch {
+        Ok(Some(Epoch {
             epoch: self.epoch,
             train_loss,
             held_out,
             done: progress == Progress::Stop || self.epoch >= self.p.seq_epochs,
-        })
+        }))
     }
 
     /// The engine streamed over each training run from its start; cross-entropy of the
