@@ -21,13 +21,13 @@ record:
 actors:
   plant:  { kind: ground_robot.plant, rate_hz: 100, params: { car: &car {} } }
   lidar:  { kind: ground_robot.lidar, rate_hz: 40, offset_ms: 2, params: { lidar: &lidar {}, car: *car } }
-  driver: { kind: ground_robot.driver, rate_hz: 40, offset_ms: 4, params: { car: *car } }
+  driver: { kind: ground_robot.driver, rate_hz: 40, offset_ms: 4, params: { car: *car, driver: &driver {} } }
   policy:
     kind: ground_robot.policy
     class: realtime
     rate_hz: 40
     offset_ms: 4
-    params: { net: &net {}, lidar: *lidar }
+    params: { net: &net {}, lidar: *lidar, driver: *driver }
   trainer:
     kind: ground_robot.trainer
     class: async

@@ -140,6 +140,13 @@ impl Default for DriverParams {
 }
 
 impl DriverParams {
+    /// The speed that goes with a steering class: the cruise speed, eased by `turn_slowdown`
+    /// toward full lock (the driver's throttle habit, which the learned policy keeps).
+    pub fn speed_of_class(&self, class: usize) -> f64 {
+        let deflection = (class as f64 - STRAIGHT as f64).abs() / STRAIGHT as f64;
+        self.cruise_mps * (1.0 - self.turn_slowdown * deflection.min(1.0))
+    }
+
     /// Every value finite and within its range.
     pub fn validate(&self) -> Result<(), DriverError> {
         for (field, value) in [
@@ -238,10 +245,9 @@ impl Driver {
         if x.is_finite() && (x - self.class as f64).abs() >= self.params.hysteresis_levels {
             self.class = x.round() as usize;
         }
-        let deflection = (self.class as f64 - STRAIGHT as f64).abs() / STRAIGHT as f64;
         Joystick {
             class: self.class,
-            speed_mps: self.params.cruise_mps * (1.0 - self.params.turn_slowdown * deflection),
+            speed_mps: self.params.speed_of_class(self.class),
         }
     }
 

@@ -2,8 +2,8 @@
 //! LSTM ([`super::steering::SteeringPolicy`]) steers the car in lap tests.
 //!
 //! Each new scan of a lap test goes through the ConvNet's feature layer and one LSTM step
-//! (no allocation on this path); the class with the largest logit and the cruise speed go to
-//! the car. A scan of the wrong length or with a range that is not a distance (NaN, infinite,
+//! (no allocation on this path); the class with the largest logit and the speed the driver's
+//! throttle habit gives that class (cruise, eased in turns) go to the car. A scan of the wrong length or with a range that is not a distance (NaN, infinite,
 //! negative) is refused with the reason logged (at powers of two, not every tick), counted,
 //! and the car is told to stop; the LSTM's state is left as it was, so one bad scan costs one
 //! decision. The LSTM's state starts from zero at each episode.
@@ -18,6 +18,7 @@ use runtime_core::{
 };
 use serde::Deserialize;
 
+use super::driver::DriverParams;
 use super::msgs::{Joystick, Phase, PolicyStatus, RunSetup, Scan, ranges};
 use super::steering::{CLASSES, NetParams, PolicySpec, STRAIGHT, SteeringPolicy};
 use super::world::lidar::LidarParams;
@@ -33,16 +34,13 @@ pub struct PolicyParams {
     /// The scanner (the LIDAR's, through a YAML anchor): its beams and range.
     #[serde(default)]
     pub lidar: LidarParams,
-    /// Speed the policy drives at, m/s (the driver's cruise speed).
-    #[serde(default = "default_cruise")]
-    pub cruise_mps: f64,
+    /// The driver (its anchor): the policy commands the speed the driver's throttle habit gives
+    /// the chosen steering class (cruise, eased in turns); only the steering is learned.
+    #[serde(default)]
+    pub driver: DriverParams,
     /// How policy offers are gated; see [`SwapConfig`].
     #[serde(default)]
     pub swap: SwapConfig,
-}
-
-fn default_cruise() -> f64 {
-    super::driver::DriverParams::default().cruise_mps
 }
 
 impl Params for PolicyParams {
@@ -53,7 +51,9 @@ impl Params for PolicyParams {
         self.net
             .check(self.lidar.beams)
             .map_err(|e| ParamError::new("net", e.to_string()))?;
-        ParamError::positive("cruise_mps", self.cruise_mps)?;
+        self.driver
+            .validate()
+            .map_err(|e| ParamError::new("driver", e.to_string()))?;
         self.swap.trust().map_err(|e| ParamError::new("swap", e))?;
         Ok(())
     }
@@ -66,7 +66,7 @@ pub struct PolicyActor {
     command: Output<Joystick>,
     status: Output<PolicyStatus>,
     policy: HotSwap<SteeringPolicy>,
-    cruise: f64,
+    driver: DriverParams,
     last_seq: u32,
     set_at: u64,
     decisions: u64,
@@ -131,7 +131,7 @@ impl Actor for PolicyActor {
             command: ports.output("command")?,
             status: ports.output("status")?,
             policy,
-            cruise: p.cruise_mps,
+            driver: p.driver.clone(),
             last_seq: 0,
             set_at: 0,
             decisions: 0,
@@ -193,7 +193,10 @@ impl Actor for PolicyActor {
                 self.publish_status(true)?;
                 (STRAIGHT, 0.0)
             }
-            None => ((self.out[0] as usize).min(CLASSES - 1), self.cruise),
+            None => {
+                let class = (self.out[0] as usize).min(CLASSES - 1);
+                (class, self.driver.speed_of_class(class))
+            }
         };
         self.command.publish(Joystick {
             class: class as u64,
