@@ -6,6 +6,7 @@
 use std::cell::Cell;
 use std::sync::{Arc, OnceLock};
 
+use actors::ground_robot::figures;
 use actors::ground_robot::msgs::{
     CarState, Demo, METHODS, Phase, PolicyStatus, RunSetup, TrainResult,
 };
@@ -169,6 +170,67 @@ fn the_policy_decides_without_allocating() {
         ALLOCATOR.count() - before,
         0,
         "allocations in 200 decisions and two refusals"
+    );
+}
+
+/// The probe's messages on the report's topics, as a recording of them reads back.
+fn recorded(probe: &Probe) -> Vec<runtime_core::record::Recorded> {
+    fn of<M: runtime_core::Message + serde::Serialize>(
+        probe: &Probe,
+        topic: &str,
+        out: &mut Vec<runtime_core::record::Recorded>,
+    ) {
+        let (actor, port) = topic.split_once('.').expect("actor.port");
+        for m in probe.messages::<M>(actor, port) {
+            out.push(runtime_core::record::Recorded {
+                topic: format!("/{actor}/{port}"),
+                type_name: M::TYPE_NAME.to_owned(),
+                log_time: m.header().stamp_ns,
+                json: serde_json::to_value(m).expect("json"),
+            });
+        }
+    }
+    let mut out = Vec::new();
+    assert_eq!(
+        figures::TOPICS,
+        ["study.setup", "trainer.results", "plant.state"]
+    );
+    of::<RunSetup>(probe, "study.setup", &mut out);
+    of::<TrainResult>(probe, "trainer.results", &mut out);
+    of::<CarState>(probe, "plant.state", &mut out);
+    out.sort_by_key(|m| m.log_time);
+    out
+}
+
+#[test]
+fn the_report_draws_both_mazes_with_their_paths_and_tables_every_method() {
+    let (_, probe) = first();
+    let report = figures::report(&recorded(probe)).expect("a ground robot report");
+    let names: Vec<&str> = report.figures.iter().map(|f| f.name.as_str()).collect();
+    assert_eq!(
+        names,
+        ["maze_track1", "scan_track1", "maze_track2", "scan_track2"]
+    );
+    for maze in [&report.figures[0], &report.figures[2]] {
+        let labels: Vec<&str> = maze.series.iter().map(|s| s.label.as_str()).collect();
+        assert!(labels.contains(&"driver, drive 1"), "{labels:?}");
+        assert!(labels.contains(&"policy, lap test 1"), "{labels:?}");
+        let driven = maze
+            .series
+            .iter()
+            .find(|s| s.label == "driver, drive 1")
+            .expect("the drive");
+        assert!(driven.points.len() > 100, "{}", driven.points.len());
+    }
+    let scan = &report.figures[1].series[0];
+    assert!(scan.points.len() > 1000 && scan.points.iter().all(|(x, y)| x.hypot(*y) <= 10.0));
+    assert_eq!(report.table.rows.len(), 2 * METHODS.len());
+    assert!(
+        report
+            .table
+            .rows
+            .iter()
+            .all(|r| r.len() == report.table.header.len())
     );
 }
 

@@ -15,7 +15,7 @@ nodes:
   trainer: { actors: [trainer] }
 
 record:
-  topics: [study.setup, trainer.results, policy.status]
+  topics: [study.setup, trainer.results, policy.status, plant.state]
 
 actors:
   plant:  { kind: ground_robot.plant, rate_hz: 100, params: { car: &car {} } }

@@ -35,7 +35,9 @@ use runtime_core::Registry;
 
 /// The report of a recorded run of whichever system the recording holds, if any.
 pub fn report(messages: &[runtime_core::record::Recorded]) -> Option<runtime_core::report::Report> {
-    h2arm::figures::report(messages).or_else(|| soft_arm::figures::report(messages))
+    h2arm::figures::report(messages)
+        .or_else(|| soft_arm::figures::report(messages))
+        .or_else(|| ground_robot::figures::report(messages))
 }
 
 /// Every actor kind of this crate.

@@ -7,6 +7,7 @@
 
 pub mod baselines;
 pub mod driver;
+pub mod figures;
 pub mod msgs;
 pub mod policy;
 pub mod rig;
