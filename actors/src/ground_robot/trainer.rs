@@ -151,6 +151,12 @@ enum JobError {
     Transport(#[from] runtime_core::transport::TransportError),
     #[error("the proposed LSTM came before its ConvNet")]
     Order,
+    #[error("no demonstrations recorded")]
+    NoDemos,
+    #[error("drive {run} was not recorded")]
+    Missing { run: u64 },
+    #[error("a job needs at least one training and one test drive")]
+    Split,
 }
 
 enum Stage {
@@ -221,24 +227,26 @@ impl Trainer {
         }
     }
 
-    fn job_data(&self, r: &TrainRequest) -> Result<JobData, String> {
-        let beams = self.beams.ok_or("no demonstrations recorded")?;
+    fn job_data(&self, r: &TrainRequest) -> Result<JobData, JobError> {
+        let beams = self.beams.ok_or(JobError::NoDemos)?;
+        if r.train_runs == 0 || r.test_runs == 0 {
+            return Err(JobError::Split);
+        }
         let (mut scans, mut classes, mut runs) = (Vec::new(), Vec::new(), Vec::new());
-        for run in 0..(r.train_runs + r.test_runs) as u32 {
-            let d = self
-                .drives
-                .get(&(r.track as u32, run))
+        // A request naming more drives than were recorded stops at the first missing one.
+        for run in 0..r.train_runs.saturating_add(r.test_runs) {
+            let d = u32::try_from(run)
+                .ok()
+                .zip(u32::try_from(r.track).ok())
+                .and_then(|(run, track)| self.drives.get(&(track, run)))
                 .filter(|d| d.classes.len() >= 2)
-                .ok_or_else(|| format!("track {}: drive {run} was not recorded", r.track))?;
+                .ok_or(JobError::Missing { run })?;
             let start = classes.len();
             scans.extend_from_slice(&d.scans);
             classes.extend_from_slice(&d.classes);
             runs.push(start..classes.len());
         }
         let (train, test) = runs.split_at(r.train_runs as usize);
-        if train.is_empty() || test.is_empty() {
-            return Err("a job needs at least one training and one test drive".into());
-        }
         Ok(JobData {
             train: train.to_vec(),
             test: test.to_vec(),
@@ -249,11 +257,10 @@ impl Trainer {
         })
     }
 
-    fn start_job(&self, r: TrainRequest) -> Result<Job, String> {
+    fn start_job(&self, r: TrainRequest) -> Result<Job, JobError> {
         let data = self.job_data(&r)?;
         let mut rng = seeded(r.seed);
-        let conv = ConvTraining::new(&data.drives(), &self.p.net, &self.p.train, &mut rng)
-            .map_err(|e| e.to_string())?;
+        let conv = ConvTraining::new(&data.drives(), &self.p.net, &self.p.train, &mut rng)?;
         tracing::info!(
             "ground robot trainer: track {}: {} training scans, {} test scans",
             r.track,
