@@ -175,29 +175,14 @@ fn the_policy_decides_without_allocating() {
 
 /// The probe's messages on the report's topics, as a recording of them reads back.
 fn recorded(probe: &Probe) -> Vec<runtime_core::record::Recorded> {
-    fn of<M: runtime_core::Message + serde::Serialize>(
-        probe: &Probe,
-        topic: &str,
-        out: &mut Vec<runtime_core::record::Recorded>,
-    ) {
-        let (actor, port) = topic.split_once('.').expect("actor.port");
-        for m in probe.messages::<M>(actor, port) {
-            out.push(runtime_core::record::Recorded {
-                topic: format!("/{actor}/{port}"),
-                type_name: M::TYPE_NAME.to_owned(),
-                log_time: m.header().stamp_ns,
-                json: serde_json::to_value(m).expect("json"),
-            });
-        }
-    }
     let mut out = Vec::new();
     assert_eq!(
         figures::TOPICS,
         ["study.setup", "trainer.results", "plant.state"]
     );
-    of::<RunSetup>(probe, "study.setup", &mut out);
-    of::<TrainResult>(probe, "trainer.results", &mut out);
-    of::<CarState>(probe, "plant.state", &mut out);
+    system_tests::recorded::<RunSetup>(probe, "study.setup", &mut out);
+    system_tests::recorded::<TrainResult>(probe, "trainer.results", &mut out);
+    system_tests::recorded::<CarState>(probe, "plant.state", &mut out);
     out.sort_by_key(|m| m.log_time);
     out
 }

@@ -66,6 +66,24 @@ unsafe impl GlobalAlloc for CountingAllocator {
     }
 }
 
+/// Appends the probe's messages of type `M` on `topic` (`actor.port`) to `out` as a recording
+/// of them reads back (what the systems' report code takes).
+pub fn recorded<M: Message + serde::Serialize>(
+    probe: &Probe,
+    topic: &str,
+    out: &mut Vec<runtime_core::record::Recorded>,
+) {
+    let (actor, port) = topic.split_once('.').expect("actor.port");
+    for m in probe.messages::<M>(actor, port) {
+        out.push(runtime_core::record::Recorded {
+            topic: format!("/{actor}/{port}"),
+            type_name: M::TYPE_NAME.to_owned(),
+            log_time: m.header().stamp_ns,
+            json: serde_json::to_value(m).expect("json"),
+        });
+    }
+}
+
 /// The workspace root.
 pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -128,29 +128,14 @@ fn the_quick_study_runs_every_phase_and_repeats_its_digest() {
 
 /// The probe's messages on the report's topics, as a recording of them reads back.
 fn recorded(probe: &Probe) -> Vec<Recorded> {
-    fn of<M: runtime_core::Message + serde::Serialize>(
-        probe: &Probe,
-        topic: &str,
-        out: &mut Vec<Recorded>,
-    ) {
-        let (actor, port) = topic.split_once('.').expect("actor.port");
-        for m in probe.messages::<M>(actor, port) {
-            out.push(Recorded {
-                topic: format!("/{actor}/{port}"),
-                type_name: M::TYPE_NAME.to_owned(),
-                log_time: m.header().stamp_ns,
-                json: serde_json::to_value(m).expect("json"),
-            });
-        }
-    }
     let mut out = Vec::new();
     assert!(figures::TOPICS.contains(&"study.setup"));
-    of::<EpisodeSetup>(probe, "study.setup", &mut out);
-    of::<Points>(probe, "mocap.observation", &mut out);
-    of::<Points>(probe, "plant.truth", &mut out);
-    of::<Points>(probe, "learned.points", &mut out);
-    of::<TrainingStatus>(probe, "trainer.status", &mut out);
-    of::<FitResult>(probe, "trainer.table", &mut out);
+    system_tests::recorded::<EpisodeSetup>(probe, "study.setup", &mut out);
+    system_tests::recorded::<Points>(probe, "mocap.observation", &mut out);
+    system_tests::recorded::<Points>(probe, "plant.truth", &mut out);
+    system_tests::recorded::<Points>(probe, "learned.points", &mut out);
+    system_tests::recorded::<TrainingStatus>(probe, "trainer.status", &mut out);
+    system_tests::recorded::<FitResult>(probe, "trainer.table", &mut out);
     out.sort_by_key(|m| m.log_time);
     out
 }
